@@ -1,0 +1,227 @@
+"""Numba kernels for the generation of granular balls (paper Sec. 3.2.2, Eq. 10-13, Algorithm 2).
+
+The split works in place on a working copy ``Xw`` of the data and on ``order``, the permutation
+that maps rows of ``Xw`` back to rows of the input: every node of the split tree, and so every
+ball, is a contiguous range ``[lo, hi)`` of rows. The split hierarchy is kept as a binary tree of
+bounding spheres (centre = mean, bound = largest distance to the mean); the balls are its leaves.
+The queries of ``_tree.py`` use it as a ball tree, so no second spatial index is built.
+
+Statistics are accumulated in float64 whatever the dtype of ``Xw``.
+"""
+
+import numpy as np
+from numba import njit
+
+# Readings of "GB stops splitting when its capacity < eta after splitting" (DESIGN.md rule 4).
+CAPACITY_REJECT = 0  # a split that leaves a child under min_capacity is undone
+CAPACITY_FREEZE = 1  # the split stays; a child under min_capacity is not split further
+
+# Rules for accepting a split.
+SPLIT_TEST_DM = 0  # Eq. 13 / Lemma 2: split when DM_A > (|A1| DM_A1 + |A2| DM_A2) / |A|
+SPLIT_TEST_NONE = 1  # split while capacity allows (the DM test is skipped)
+
+
+@njit(cache=True)
+def range_stats(Xw, lo, hi, center):
+    """Mean distance (Eq. 11's u), largest distance and the row of the largest, to ``center``."""
+    d = Xw.shape[1]
+    total = 0.0
+    best = -1.0
+    best_row = lo
+    for i in range(lo, hi):
+        s = 0.0
+        for k in range(d):
+            t = Xw[i, k] - center[k]
+            s += t * t
+        dist = np.sqrt(s)
+        total += dist
+        if dist > best:
+            best = dist
+            best_row = i
+    return total / (hi - lo), best, best_row
+
+
+@njit(cache=True)
+def range_mean(Xw, lo, hi):
+    """Centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
+    d = Xw.shape[1]
+    c = np.zeros(d)
+    for i in range(lo, hi):
+        for k in range(d):
+            c[k] += Xw[i, k]
+    return c / (hi - lo)
+
+
+@njit(cache=True)
+def _swap_rows(Xw, order, i, j):
+    for k in range(Xw.shape[1]):
+        t = Xw[i, k]
+        Xw[i, k] = Xw[j, k]
+        Xw[j, k] = t
+    t2 = order[i]
+    order[i] = order[j]
+    order[j] = t2
+
+
+@njit(cache=True)
+def two_way_partition(Xw, order, lo, hi, center, far_row):
+    """The paper's 2-way split of rows ``[lo, hi)``, in place.
+
+    z1 is the row farthest from ``center`` (``far_row``), z2 the row farthest from z1, the seeds
+    the midpoints (c + z1) / 2 and (c + z2) / 2; each row goes to the nearer seed, a tie to the
+    first. Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two centres.
+    """
+    d = Xw.shape[1]
+    z1 = np.empty(d)
+    for k in range(d):
+        z1[k] = Xw[far_row, k]
+    best = -1.0
+    z2_row = lo
+    for i in range(lo, hi):
+        s = 0.0
+        for k in range(d):
+            t = Xw[i, k] - z1[k]
+            s += t * t
+        if s > best:
+            best = s
+            z2_row = i
+    s1 = np.empty(d)
+    s2 = np.empty(d)
+    for k in range(d):
+        s1[k] = 0.5 * (center[k] + z1[k])
+        s2[k] = 0.5 * (center[k] + Xw[z2_row, k])
+    sum1 = np.zeros(d)
+    sum2 = np.zeros(d)
+    i = lo
+    j = hi - 1
+    while i <= j:
+        d1 = 0.0
+        d2 = 0.0
+        for k in range(d):
+            x = Xw[i, k]
+            t1 = x - s1[k]
+            t2 = x - s2[k]
+            d1 += t1 * t1
+            d2 += t2 * t2
+        if d1 <= d2:
+            for k in range(d):
+                sum1[k] += Xw[i, k]
+            i += 1
+        else:
+            for k in range(d):
+                sum2[k] += Xw[i, k]
+            _swap_rows(Xw, order, i, j)
+            j -= 1
+    mid = i
+    n1 = mid - lo
+    n2 = hi - mid
+    c1 = sum1 / max(n1, 1)
+    c2 = sum2 / max(n2, 1)
+    return mid, c1, c2
+
+
+@njit(cache=True)
+def _grow_1d(a, size):
+    b = np.empty(size, dtype=a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit(cache=True)
+def _grow_2d(a, size):
+    b = np.empty((size, a.shape[1]), dtype=a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit(cache=True)
+def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test):
+    """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
+
+    ``Xw`` (n, d) and ``order`` (n,) are permuted in place. A node may split when it holds at
+    least ``max(min_capacity, 2)`` rows and its rows are not all identical. Returns the tree as
+    arrays over its T nodes (parents before children): ``lo``, ``hi``, ``left``, ``right``
+    (-1 for a leaf), ``center`` (T, d), ``radius`` (mean distance), ``bound`` (largest distance).
+    """
+    n, d = Xw.shape
+    cap = 64
+    lo = np.empty(cap, dtype=np.int64)
+    hi = np.empty(cap, dtype=np.int64)
+    left = np.full(cap, -1, dtype=np.int64)
+    right = np.full(cap, -1, dtype=np.int64)
+    center = np.empty((cap, d))
+    radius = np.empty(cap)
+    bound = np.empty(cap)
+    far = np.empty(cap, dtype=np.int64)
+
+    lo[0] = 0
+    hi[0] = n
+    center[0] = range_mean(Xw, 0, n)
+    radius[0], bound[0], far[0] = range_stats(Xw, 0, n, center[0])
+    n_nodes = 1
+    min_split = max(min_capacity, 2)
+
+    frontier = np.zeros(1, dtype=np.int64)
+    while frontier.shape[0] > 0:
+        next_frontier = np.empty(2 * frontier.shape[0], dtype=np.int64)
+        n_next = 0
+        for f in range(frontier.shape[0]):
+            a = frontier[f]
+            a_lo = lo[a]
+            a_hi = hi[a]
+            m = a_hi - a_lo
+            if m < min_split or bound[a] == 0.0:
+                continue
+            mid, c1, c2 = two_way_partition(Xw, order, a_lo, a_hi, center[a], far[a])
+            n1 = mid - a_lo
+            n2 = a_hi - mid
+            if n1 == 0 or n2 == 0:
+                continue
+            if capacity_mode == CAPACITY_REJECT and (n1 < min_capacity or n2 < min_capacity):
+                continue
+            u1, b1, f1 = range_stats(Xw, a_lo, mid, c1)
+            u2, b2, f2 = range_stats(Xw, mid, a_hi, c2)
+            if split_test == SPLIT_TEST_DM and not (radius[a] > (n1 * u1 + n2 * u2) / m):
+                continue
+            if n_nodes + 2 > cap:
+                cap *= 2
+                lo = _grow_1d(lo, cap)
+                hi = _grow_1d(hi, cap)
+                left = _grow_1d(left, cap)
+                right = _grow_1d(right, cap)
+                center = _grow_2d(center, cap)
+                radius = _grow_1d(radius, cap)
+                bound = _grow_1d(bound, cap)
+                far = _grow_1d(far, cap)
+            next_frontier[n_next] = n_nodes
+            next_frontier[n_next + 1] = n_nodes + 1
+            n_next += 2
+            lo[n_nodes] = a_lo
+            hi[n_nodes] = mid
+            lo[n_nodes + 1] = mid
+            hi[n_nodes + 1] = a_hi
+            center[n_nodes] = c1
+            center[n_nodes + 1] = c2
+            radius[n_nodes] = u1
+            radius[n_nodes + 1] = u2
+            bound[n_nodes] = b1
+            bound[n_nodes + 1] = b2
+            far[n_nodes] = f1
+            far[n_nodes + 1] = f2
+            left[n_nodes] = -1
+            left[n_nodes + 1] = -1
+            right[n_nodes] = -1
+            right[n_nodes + 1] = -1
+            left[a] = n_nodes
+            right[a] = n_nodes + 1
+            n_nodes += 2
+        frontier = next_frontier[:n_next].copy()
+    return (
+        lo[:n_nodes].copy(),
+        hi[:n_nodes].copy(),
+        left[:n_nodes].copy(),
+        right[:n_nodes].copy(),
+        center[:n_nodes].copy(),
+        radius[:n_nodes].copy(),
+        bound[:n_nodes].copy(),
+    )

@@ -1,0 +1,177 @@
+"""Numba queries on the split tree, used as a ball tree over the granular balls.
+
+Every node of the split tree is a bounding sphere: ``center`` (the mean of its rows) and
+``bound`` (the largest distance of a row to it). A ball's centre is a mean of rows inside a
+node's sphere, so it lies inside that sphere too; both facts give the lower bounds that prune
+the searches below. Distances are Euclidean, computed in float64.
+"""
+
+import numpy as np
+from numba import njit
+
+_INF = np.inf
+
+
+@njit(cache=True)
+def subtree_max(left, right, leaf_value):
+    """For each node, the largest ``leaf_value`` over the leaves below it (children have larger ids)."""
+    out = leaf_value.copy()
+    for t in range(left.shape[0] - 1, -1, -1):
+        if left[t] >= 0:
+            out[t] = max(out[left[t]], out[right[t]])
+    return out
+
+
+@njit(cache=True)
+def subtree_common(left, right, leaf_value):
+    """For each node, the value its leaves share, or -1 where they differ."""
+    out = leaf_value.copy()
+    for t in range(left.shape[0] - 1, -1, -1):
+        if left[t] >= 0:
+            a = out[left[t]]
+            out[t] = a if a == out[right[t]] else -1
+    return out
+
+
+@njit(cache=True)
+def tree_depth(left, right):
+    """Number of nodes on the longest root-to-leaf path."""
+    depth = np.ones(left.shape[0], dtype=np.int64)
+    best = 1
+    for t in range(left.shape[0]):
+        if left[t] >= 0:
+            depth[left[t]] = depth[t] + 1
+            depth[right[t]] = depth[t] + 1
+            best = max(best, depth[t] + 1)
+    return best
+
+
+@njit(cache=True)
+def _dist(q, X, i):
+    s = 0.0
+    for k in range(q.shape[0]):
+        t = q[k] - X[i, k]
+        s += t * t
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def ratio(dist, u):
+    """Distance-radius ratio |z - c| / u of Eq. 16, with u = 0 read as: 0 at the centre, else inf."""
+    if u > 0.0:
+        return dist / u
+    return 0.0 if dist == 0.0 else _INF
+
+
+@njit(cache=True)
+def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack):
+    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
+
+    When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
+    ball with the nearest centre is returned instead.
+    """
+    best = _INF
+    best_ball = -1
+    top = 0
+    stack[0] = 0
+    while top >= 0:
+        t = stack[top]
+        top -= 1
+        dc = _dist(q, t_center, t)
+        lower = max(0.0, dc - t_bound[t])
+        if ratio(lower, t_max_u[t]) > best:
+            continue
+        if left[t] < 0:
+            b = t_ball[t]
+            r = ratio(dc, b_radius[b])
+            if r < best or (r == best and b < best_ball):
+                best = r
+                best_ball = b
+            continue
+        dl = _dist(q, t_center, left[t]) - t_bound[left[t]]
+        dr = _dist(q, t_center, right[t]) - t_bound[right[t]]
+        if dl <= dr:
+            stack[top + 1] = right[t]
+            stack[top + 2] = left[t]
+        else:
+            stack[top + 1] = left[t]
+            stack[top + 2] = right[t]
+        top += 2
+    if best < _INF:
+        return best_ball
+    return nearest_center_ball(q, left, right, t_center, t_bound, t_ball, stack)
+
+
+@njit(cache=True)
+def nearest_center_ball(q, left, right, t_center, t_bound, t_ball, stack):
+    """The ball whose centre is nearest to q, the smallest id among ties."""
+    best = _INF
+    best_ball = -1
+    top = 0
+    stack[0] = 0
+    while top >= 0:
+        t = stack[top]
+        top -= 1
+        dc = _dist(q, t_center, t)
+        if max(0.0, dc - t_bound[t]) > best:
+            continue
+        if left[t] < 0:
+            b = t_ball[t]
+            if dc < best or (dc == best and b < best_ball):
+                best = dc
+                best_ball = b
+            continue
+        stack[top + 1] = left[t]
+        stack[top + 2] = right[t]
+        top += 2
+    return best_ball
+
+
+@njit(cache=True)
+def scan_rows(q, Xs, order, lo, hi, best_d, best_i):
+    """Offer rows ``[lo, hi)`` of ``Xs`` to the sorted k-best lists (ties: smaller index first)."""
+    k = best_d.shape[0]
+    for p in range(lo, hi):
+        dist = _dist(q, Xs, p)
+        idx = order[p]
+        if dist > best_d[k - 1] or (dist == best_d[k - 1] and idx >= best_i[k - 1]):
+            continue
+        j = k - 1
+        while j > 0 and (best_d[j - 1] > dist or (best_d[j - 1] == dist and best_i[j - 1] > idx)):
+            best_d[j] = best_d[j - 1]
+            best_i[j] = best_i[j - 1]
+            j -= 1
+        best_d[j] = dist
+        best_i[j] = idx
+
+
+@njit(cache=True)
+def knn_in_cluster(
+    q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs, order,
+    best_d, best_i, stack,
+):
+    """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1)."""
+    k = best_d.shape[0]
+    top = 0
+    stack[0] = 0
+    while top >= 0:
+        t = stack[top]
+        top -= 1
+        c = t_cluster[t]
+        if target >= 0 and c >= 0 and c != target:
+            continue
+        if max(0.0, _dist(q, t_center, t) - t_bound[t]) > best_d[k - 1]:
+            continue
+        if left[t] < 0:
+            b = t_ball[t]
+            scan_rows(q, Xs, order, offsets[b], offsets[b + 1], best_d, best_i)
+            continue
+        dl = _dist(q, t_center, left[t])
+        dr = _dist(q, t_center, right[t])
+        if dl <= dr:
+            stack[top + 1] = right[t]
+            stack[top + 2] = left[t]
+        else:
+            stack[top + 1] = left[t]
+            stack[top + 2] = right[t]
+        top += 2

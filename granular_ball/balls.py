@@ -1,0 +1,115 @@
+"""GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
+
+import numpy as np
+
+from . import _merge, _split, _tree
+
+CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
+SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
+
+
+class GranularBalls:
+    """A set of granular balls over n training rows, with the split tree that produced them.
+
+    Balls are contiguous ranges of one permutation of the rows: ball ``b`` holds the input rows
+    ``order[offsets[b]:offsets[b + 1]]``. Every attribute is a NumPy array (or an int), so the
+    structure pickles; memory is O(n d + M d) for n rows and M balls.
+
+    Attributes
+    ----------
+    points : ndarray of shape (n, d)
+        The training rows in ball order (``points[p]`` is input row ``order[p]``), in the input's
+        floating dtype.
+    order : ndarray of shape (n,)
+        Input row index at each position.
+    offsets : ndarray of shape (M + 1,)
+        Ball ``b`` covers positions ``offsets[b]:offsets[b + 1]``.
+    centers : ndarray of shape (M, d)
+        Ball centres c, the mean of the ball's rows (Eq. 11), float64.
+    radii : ndarray of shape (M,)
+        Ball radii u, the mean distance of the ball's rows to its centre (Eq. 11).
+    sizes : ndarray of shape (M,)
+        Number of rows in each ball.
+    ball_labels : ndarray of shape (M,)
+        Cluster of each ball after the merge (Eq. 14).
+    tree_* : ndarray
+        The split tree (T nodes, parents before children): children ``tree_left`` and
+        ``tree_right`` (-1 at a leaf), bounding spheres ``tree_center`` and ``tree_bound``,
+        ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
+        node) and ``tree_cluster`` (the cluster all balls below a node share, else -1).
+    """
+
+    def __init__(self, points, order, offsets, radii, tree_left, tree_right, tree_center,
+                 tree_bound, tree_ball):
+        self.points = points
+        self.order = order
+        self.offsets = offsets
+        self.radii = radii
+        self.sizes = np.diff(offsets)
+        self.tree_left = tree_left
+        self.tree_right = tree_right
+        self.tree_center = tree_center
+        self.tree_bound = tree_bound
+        self.tree_ball = tree_ball
+        self.leaves = np.flatnonzero(tree_ball >= 0)[np.argsort(tree_ball[tree_ball >= 0])]
+        self.centers = tree_center[self.leaves]
+        self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
+        self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
+        self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
+
+    def _on_leaves(self, ball_values, fill):
+        out = np.full(self.tree_left.shape[0], fill, dtype=ball_values.dtype)
+        out[self.leaves] = ball_values
+        return out
+
+    def set_labels(self, ball_labels):
+        """Attach the cluster of each ball, and the summaries the scoped searches use."""
+        self.ball_labels = ball_labels
+        self.tree_cluster = _tree.subtree_common(
+            self.tree_left, self.tree_right, self._on_leaves(ball_labels, -1))
+        self.cluster_sizes = np.bincount(ball_labels, weights=self.sizes).astype(np.int64)
+
+    @property
+    def n_balls(self):
+        """Number of balls M."""
+        return self.centers.shape[0]
+
+    @property
+    def n_clusters(self):
+        """Number of clusters after the merge."""
+        return self.cluster_sizes.shape[0]
+
+    def members(self, ball):
+        """Input row indices of the rows in ``ball``."""
+        return self.order[self.offsets[ball]:self.offsets[ball + 1]]
+
+    def row_labels(self):
+        """Cluster of every input row, in input order."""
+        labels = np.empty(self.order.shape[0], dtype=np.int64)
+        labels[self.order] = np.repeat(self.ball_labels, self.sizes)
+        return labels
+
+
+def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm"):
+    """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13)."""
+    n = X.shape[0]
+    points = np.array(X, order="C", copy=True)
+    order = np.arange(n, dtype=np.int64)
+    lo, _, left, right, center, radius, bound = _split.build_split_tree(
+        points, order, int(min_capacity), CAPACITY_MODES[capacity_mode], SPLIT_TESTS[split_test])
+    leaves = np.flatnonzero(left < 0)
+    leaves = leaves[np.argsort(lo[leaves], kind="stable")]
+    tree_ball = np.full(left.shape[0], -1, dtype=np.int64)
+    tree_ball[leaves] = np.arange(leaves.shape[0])
+    offsets = np.append(lo[leaves], n).astype(np.int64)
+    return GranularBalls(points, order, offsets, radius[leaves], left, right, center, bound, tree_ball)
+
+
+def merge_paper(balls):
+    """Cluster of each ball by the paper's rule (Eq. 14), as connected components."""
+    pairs, dists = _merge.candidate_pairs(
+        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_bound, balls.tree_max_u,
+        balls.tree_ball, balls.centers, balls.radii, balls.tree_depth)
+    x = _merge.overlap_counts(balls.n_balls, pairs, dists, balls.radii)
+    joined = _merge.paper_join(pairs, dists, balls.radii, x)
+    return _merge.components(balls.n_balls, pairs, joined)

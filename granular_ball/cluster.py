@@ -1,0 +1,165 @@
+"""GranularBallClustering: granular-ball clustering with a scikit-learn face (paper Sec. 3.2.2)."""
+
+from numbers import Integral
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from . import _assign
+from .balls import CAPACITY_MODES, SPLIT_TESTS, merge_paper, split_into_balls
+
+SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
+MERGE_RULES = {"paper": merge_paper}
+
+
+class GranularBallClustering(ClusterMixin, BaseEstimator):
+    """Granular-ball clustering: split the data into balls, merge overlapping balls.
+
+    No number of clusters and no neighbourhood radius are given. The data start as one ball
+    (centre c = mean, radius u = mean distance to c, Eq. 10-11). A ball is split in two around
+    the seeds (c + z1) / 2 and (c + z2) / 2, z1 the row farthest from c and z2 the row farthest
+    from z1; the split is kept when the distribution measure DM = u drops,
+    DM_A > (|A1| DM_A1 + |A2| DM_A2) / |A| (Eq. 12-13), and ``min_capacity`` allows it. Balls
+    whose gap |c_i - c_j| - (u_i + u_j) is below omega_ij = min(u_i, u_j) / min(x_i, x_j),
+    x_i the number of balls ball i overlaps, join one cluster (Eq. 14).
+
+    Parameters
+    ----------
+    min_capacity : int, default=10
+        The paper's eta: a ball with fewer rows is never split.
+    capacity_mode : {"reject", "freeze"}, default="reject"
+        How eta acts on a split: "reject" undoes a split that leaves a child with fewer than
+        ``min_capacity`` rows; "freeze" keeps such a split and stops splitting the small child.
+    split_test : {"dm", "none"}, default="dm"
+        "dm" keeps a split only when Eq. 13's test passes (the paper); "none" splits whenever
+        capacity allows.
+    merge : {"paper"}, default="paper"
+        The merge rule; "paper" is Eq. 14 with its connected components.
+
+    Attributes
+    ----------
+    labels_ : ndarray of shape (n_samples,)
+        Cluster of each training row, 0 .. n_clusters_ - 1.
+    n_clusters_ : int
+        Number of clusters found.
+    balls_ : GranularBalls
+        The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``.
+    n_features_in_ : int
+        Number of features seen during fit.
+
+    Examples
+    --------
+    >>> from sklearn.datasets import make_blobs
+    >>> from granular_ball import GranularBallClustering
+    >>> X, _ = make_blobs(n_samples=300, centers=3, cluster_std=0.4, random_state=0)
+    >>> gbc = GranularBallClustering(min_capacity=10).fit(X)
+    >>> gbc.n_clusters_
+    3
+    >>> gbc.predict(X[:3]).tolist() == gbc.labels_[:3].tolist()
+    True
+    """
+
+    _parameter_constraints = {
+        "min_capacity": [Interval(Integral, 1, None, closed="left")],
+        "capacity_mode": [StrOptions(set(CAPACITY_MODES))],
+        "split_test": [StrOptions(set(SPLIT_TESTS))],
+        "merge": [StrOptions(set(MERGE_RULES))],
+    }
+
+    def __init__(self, min_capacity=10, capacity_mode="reject", split_test="dm", merge="paper"):
+        self.min_capacity = min_capacity
+        self.capacity_mode = capacity_mode
+        self.split_test = split_test
+        self.merge = merge
+
+    def fit(self, X, y=None):
+        """Split ``X`` into granular balls and merge them into clusters.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Training rows; float32 stays float32, other numeric types become float64.
+        y : Ignored
+
+        Returns
+        -------
+        self : GranularBallClustering
+        """
+        self._validate_params()
+        X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
+        balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test)
+        balls.set_labels(MERGE_RULES[self.merge](balls))
+        self.balls_ = balls
+        self.labels_ = balls.row_labels()
+        self.n_clusters_ = balls.n_clusters
+        return self
+
+    def _query(self, X):
+        check_is_fitted(self)
+        return validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+
+    def predict_ball(self, X):
+        """Ball of each row: the smallest distance-radius ratio |z - c_i| / u_i (Eq. 16).
+
+        A zero radius counts as a ratio of 0 at the centre and inf elsewhere; when every ratio
+        is inf the ball with the nearest centre is taken.
+        """
+        X = self._query(X)
+        b = self.balls_
+        return _assign.assign_balls(X, b.tree_left, b.tree_right, b.tree_center, b.tree_bound,
+                                    b.tree_max_u, b.tree_ball, b.radii, b.tree_depth)
+
+    def predict(self, X):
+        """Cluster of each row: the cluster of its ball (Eq. 16).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, n_features)
+
+        Returns
+        -------
+        labels : ndarray of shape (n_queries,)
+        """
+        balls = self.predict_ball(X)
+        return self.balls_.ball_labels[balls]
+
+    def kneighbors(self, X, n_neighbors=5, scope="ball", return_distance=True):
+        """The ``n_neighbors`` nearest training rows of each query, within a scope.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, n_features)
+        n_neighbors : int, default=5
+            Number of neighbours k, at most the number of training rows.
+        scope : {"ball", "cluster", "global"}, default="ball"
+            Where neighbours are sought: the query's ball (Eq. 16, the paper), that ball's
+            cluster, or all training rows. A scope holding fewer than k rows widens to the next
+            (ball -> cluster -> all), so every query gets k neighbours.
+        return_distance : bool, default=True
+
+        Returns
+        -------
+        distances : ndarray of shape (n_queries, n_neighbors)
+            Euclidean distances, ascending (ties: smaller row index first). Only when
+            ``return_distance`` is True.
+        indices : ndarray of shape (n_queries, n_neighbors)
+            Training row indices.
+        """
+        X = self._query(X)
+        n_fit = self.labels_.shape[0]
+        if not isinstance(n_neighbors, Integral) or isinstance(n_neighbors, bool) or n_neighbors < 1:
+            raise ValueError(f"n_neighbors must be a positive integer, got {n_neighbors!r}.")
+        if n_neighbors > n_fit:
+            raise ValueError(
+                f"Expected n_neighbors <= n_samples_fit, but n_neighbors = {n_neighbors}, "
+                f"n_samples_fit = {n_fit}.")
+        if scope not in SCOPES:
+            raise ValueError(f"scope must be one of {sorted(SCOPES)}, got {scope!r}.")
+        b = self.balls_
+        dist, idx, _ = _assign.scoped_kneighbors(
+            X, int(n_neighbors), SCOPES[scope], b.tree_left, b.tree_right, b.tree_center,
+            b.tree_bound, b.tree_max_u, b.tree_ball, b.tree_cluster, b.radii, b.ball_labels,
+            b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth)
+        return (dist, idx) if return_distance else idx

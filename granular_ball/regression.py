@@ -1,0 +1,125 @@
+"""GranularBallRegressor: values of new points from their neighbours in a granular ball (Eq. 1, 15-16)."""
+
+from numbers import Integral
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from .balls import CAPACITY_MODES, SPLIT_TESTS
+from .cluster import MERGE_RULES, SCOPES, GranularBallClustering
+
+
+def similarity_weights(distances):
+    """Eq. 1's weights W_i = zeta_i / sum(zeta), zeta_i = 1 - d_i / sum(d), per row of ``distances``.
+
+    Cases the paper leaves open: one neighbour gets weight 1 (zeta would be 0 / 0), and a row
+    whose distances are all 0 gets equal weights. Otherwise sum(zeta) = k - 1.
+    """
+    distances = np.asarray(distances, dtype=np.float64)
+    k = distances.shape[1]
+    if k == 1:
+        return np.ones_like(distances)
+    total = distances.sum(axis=1, keepdims=True)
+    safe = np.where(total > 0.0, total, 1.0)
+    zeta = np.where(total > 0.0, 1.0 - distances / safe, 1.0)
+    return zeta / zeta.sum(axis=1, keepdims=True)
+
+
+class GranularBallRegressor(RegressorMixin, BaseEstimator):
+    """Regression by similarity-weighted neighbours inside the query's granular ball (Eq. 15).
+
+    ``fit`` builds granular balls on ``X`` alone (as ``GranularBallClustering``) and keeps the
+    targets. A query goes to the ball with the smallest distance-radius ratio (Eq. 16); its
+    prediction is sum_i W_i y_i over its k nearest training rows in that ball, with Eq. 1's
+    weights ``similarity_weights``. In GBRL, X is the latent code z of (s, a) and y holds the
+    reward and the critic's value, predicted at once as a 2-D target.
+
+    Parameters
+    ----------
+    n_neighbors : int, default=5
+        k of Eq. 15; clipped to the number of training rows.
+    scope : {"ball", "cluster", "global"}, default="ball"
+        Where neighbours are sought (see ``GranularBallClustering.kneighbors``): "ball" is the
+        paper's rule, "cluster" and "global" (plain kNN) its ablations.
+    min_capacity, capacity_mode, split_test, merge
+        As in ``GranularBallClustering``.
+
+    Attributes
+    ----------
+    clusterer_ : GranularBallClustering
+        The fitted balls.
+    n_features_in_ : int
+        Number of features seen during fit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granular_ball import GranularBallRegressor
+    >>> rng = np.random.default_rng(0)
+    >>> Z = rng.normal(size=(500, 2))
+    >>> Y = np.c_[Z[:, 0], Z.sum(axis=1)]          # two targets at once
+    >>> reg = GranularBallRegressor(n_neighbors=5).fit(Z, Y)
+    >>> reg.predict(Z[:4]).shape
+    (4, 2)
+    """
+
+    _parameter_constraints = {
+        "n_neighbors": [Interval(Integral, 1, None, closed="left")],
+        "scope": [StrOptions(set(SCOPES))],
+        "min_capacity": [Interval(Integral, 1, None, closed="left")],
+        "capacity_mode": [StrOptions(set(CAPACITY_MODES))],
+        "split_test": [StrOptions(set(SPLIT_TESTS))],
+        "merge": [StrOptions(set(MERGE_RULES))],
+    }
+
+    def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",
+                 split_test="dm", merge="paper"):
+        self.n_neighbors = n_neighbors
+        self.scope = scope
+        self.min_capacity = min_capacity
+        self.capacity_mode = capacity_mode
+        self.split_test = split_test
+        self.merge = merge
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        return tags
+
+    def fit(self, X, y):
+        """Build the balls on ``X`` and keep ``y`` (n_samples,) or (n_samples, n_outputs).
+
+        Returns
+        -------
+        self : GranularBallRegressor
+        """
+        self._validate_params()
+        X, y = validate_data(self, X, y, dtype=[np.float64, np.float32], order="C",
+                             multi_output=True, y_numeric=True)
+        self.clusterer_ = GranularBallClustering(
+            min_capacity=self.min_capacity, capacity_mode=self.capacity_mode,
+            split_test=self.split_test, merge=self.merge).fit(X)
+        self._y = np.asarray(y, dtype=np.float64)
+        return self
+
+    def predict(self, X):
+        """Eq. 15: the weighted mean of the targets of each query's k neighbours.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, n_features)
+
+        Returns
+        -------
+        y : ndarray of shape (n_queries,) or (n_queries, n_outputs)
+        """
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+        k = min(self.n_neighbors, self._y.shape[0])
+        dist, idx = self.clusterer_.kneighbors(X, n_neighbors=k, scope=self.scope)
+        weights = similarity_weights(dist)
+        if self._y.ndim == 1:
+            return np.einsum("qk,qk->q", weights, self._y[idx])
+        return np.einsum("qk,qko->qo", weights, self._y[idx])
