@@ -1,0 +1,115 @@
+"""Plain NumPy references of the paper's rules: the obvious loops, for the tests to compare with.
+
+Nothing here is fast; everything is written straight from the equations (Eq. 1, 10-16) and the
+readings of DESIGN.md, with M x M and n x M matrices where convenient.
+"""
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def ball_stats(X, idx):
+    """Centre (mean) and radius (mean distance to the centre) of the rows ``idx`` (Eq. 11)."""
+    c = X[idx].astype(np.float64).mean(axis=0)
+    return c, np.linalg.norm(X[idx] - c, axis=1).mean()
+
+
+def split(X, min_capacity, capacity_mode="reject", split_test="dm"):
+    """Algorithm 2: the balls of ``X`` as a list of sorted index arrays."""
+    X = np.asarray(X, dtype=np.float64)
+    frontier = [np.arange(X.shape[0])]
+    balls = []
+    while frontier:
+        nxt = []
+        for idx in frontier:
+            children = _try_split(X, idx, min_capacity, capacity_mode, split_test)
+            if children is None:
+                balls.append(np.sort(idx))
+            else:
+                nxt.extend(children)
+        frontier = nxt
+    return balls
+
+
+def _try_split(X, idx, min_capacity, capacity_mode, split_test):
+    m = idx.shape[0]
+    if m < max(min_capacity, 2):
+        return None
+    c, u = ball_stats(X, idx)
+    to_c = np.linalg.norm(X[idx] - c, axis=1)
+    if to_c.max() == 0.0:
+        return None
+    z1 = X[idx[np.argmax(to_c)]]
+    z2 = X[idx[np.argmax(np.linalg.norm(X[idx] - z1, axis=1))]]
+    s1, s2 = (c + z1) / 2, (c + z2) / 2
+    first = ((X[idx] - s1) ** 2).sum(axis=1) <= ((X[idx] - s2) ** 2).sum(axis=1)
+    a1, a2 = idx[first], idx[~first]
+    if a1.size == 0 or a2.size == 0:
+        return None
+    if capacity_mode == "reject" and min(a1.size, a2.size) < min_capacity:
+        return None
+    if split_test == "dm":
+        dm_weight = (a1.size * ball_stats(X, a1)[1] + a2.size * ball_stats(X, a2)[1]) / m
+        if not u > dm_weight:
+            return None
+    return [a1, a2]
+
+
+def merge(centers, radii):
+    """Eq. 14 on all pairs, then connected components: the cluster of each ball."""
+    m = centers.shape[0]
+    dist = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
+    gap = dist - (radii[:, None] + radii[None, :])
+    off_diagonal = ~np.eye(m, dtype=bool)
+    x = np.maximum(((gap < 0) & off_diagonal).sum(axis=1), 1)
+    omega = np.minimum(radii[:, None], radii[None, :]) / np.minimum(x[:, None], x[None, :])
+    joined = (gap < omega) & off_diagonal
+    return connected_components(csr_matrix(joined), directed=False)[1]
+
+
+def assign(Q, centers, radii):
+    """Eq. 16: the ball with the smallest |z - c_i| / u_i (u = 0: 0 at the centre, else inf)."""
+    dist = np.linalg.norm(np.asarray(Q, np.float64)[:, None, :] - centers[None, :, :], axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(radii > 0, dist / np.where(radii > 0, radii, 1.0),
+                         np.where(dist == 0, 0.0, np.inf))
+    best = np.argmin(ratio, axis=1)
+    none_finite = ~np.isfinite(ratio[np.arange(len(best)), best])
+    best[none_finite] = np.argmin(dist[none_finite], axis=1)
+    return best
+
+
+def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, scope):
+    """Brute-force k nearest rows in the query's ball / cluster / everywhere, the scope widening
+    (ball -> cluster -> all) when it holds fewer than k rows. Ties: smaller index first."""
+    X = np.asarray(X, np.float64)
+    out_d, out_i = [], []
+    for q, b, c in zip(np.asarray(Q, np.float64), query_ball, query_cluster):
+        in_ball = np.flatnonzero(ball_of_row == b)
+        in_cluster = np.flatnonzero(cluster_of_row == c)
+        if scope == "ball" and in_ball.size >= k:
+            cand = in_ball
+        elif scope != "global" and in_cluster.size >= k:
+            cand = in_cluster
+        else:
+            cand = np.arange(X.shape[0])
+        d = np.sqrt(((X[cand] - q) ** 2).sum(axis=1))
+        pick = np.lexsort((cand, d))[:k]
+        out_d.append(d[pick])
+        out_i.append(cand[pick])
+    return np.array(out_d), np.array(out_i)
+
+
+def weights(distances):
+    """Eq. 1 row by row: zeta_i = 1 - d_i / sum d, W_i = zeta_i / sum zeta (k = 1: 1; d = 0: equal)."""
+    out = []
+    for d in np.asarray(distances, np.float64):
+        if d.size == 1:
+            out.append([1.0])
+        elif d.sum() == 0:
+            out.append([1.0 / d.size] * d.size)
+        else:
+            zeta = [1 - di / d.sum() for di in d]
+            out.append([z / sum(zeta) for z in zeta])
+    return np.array(out)

@@ -1,0 +1,118 @@
+"""The scikit-learn face: estimator checks, input validation, degenerate data, pickling, determinism."""
+
+import pickle
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from sklearn.utils.estimator_checks import parametrize_with_checks
+
+from granular_ball import GranularBallClustering, GranularBallRegressor
+
+
+@parametrize_with_checks([GranularBallClustering(), GranularBallRegressor()])
+def test_sklearn_compatible(estimator, check):
+    check(estimator)
+
+
+X_OK = np.random.default_rng(0).normal(size=(50, 3))
+
+
+@pytest.mark.parametrize("bad,error,match", [
+    (np.array([[1.0, np.nan], [2.0, 3.0]]), ValueError, "NaN"),
+    (np.array([[1.0, np.inf], [2.0, 3.0]]), ValueError, "infinity"),
+    (np.empty((0, 3)), ValueError, "0 sample"),
+    (np.empty((5, 0)), ValueError, "0 feature"),
+    (np.arange(5.0), ValueError, "2D array"),
+    (sp.csr_matrix(np.eye(3)), TypeError, "[Ss]parse"),
+    (np.array([[1 + 2j, 3.0]]), ValueError, "[Cc]omplex"),
+    (np.array([["a", "b"], ["c", "d"]]), ValueError, "string|convert"),
+])
+@pytest.mark.parametrize("Est", [GranularBallClustering, GranularBallRegressor])
+def test_bad_input_is_named(Est, bad, error, match):
+    with pytest.raises(error, match=match):
+        if Est is GranularBallRegressor:
+            Est().fit(bad, np.zeros(np.shape(bad)[0] if np.ndim(bad) else 1))
+        else:
+            Est().fit(bad)
+
+
+@pytest.mark.parametrize("Est", [GranularBallClustering, GranularBallRegressor])
+def test_queries_check_width_and_values(Est):
+    est = Est().fit(X_OK, np.zeros(50)) if Est is GranularBallRegressor else Est().fit(X_OK)
+    with pytest.raises(ValueError, match="features"):
+        est.predict(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="NaN"):
+        est.predict(np.array([[np.nan, 0.0, 0.0]]))
+
+
+@pytest.mark.parametrize("params,match", [
+    ({"min_capacity": 0}, "min_capacity"),
+    ({"min_capacity": 2.5}, "min_capacity"),
+    ({"capacity_mode": "sometimes"}, "capacity_mode"),
+    ({"split_test": "coin"}, "split_test"),
+    ({"merge": "glue"}, "merge"),
+])
+def test_bad_parameters_are_named(params, match):
+    with pytest.raises(ValueError, match=match):
+        GranularBallClustering(**params).fit(X_OK)
+
+
+def test_kneighbors_arguments_are_checked():
+    gbc = GranularBallClustering().fit(X_OK)
+    with pytest.raises(ValueError, match="n_neighbors"):
+        gbc.kneighbors(X_OK, n_neighbors=51)
+    with pytest.raises(ValueError, match="n_neighbors"):
+        gbc.kneighbors(X_OK, n_neighbors=0)
+    with pytest.raises(ValueError, match="scope"):
+        gbc.kneighbors(X_OK, scope="planet")
+    assert gbc.kneighbors(X_OK[:3], n_neighbors=4, return_distance=False).shape == (3, 4)
+
+
+@pytest.mark.parametrize("X", [
+    np.array([[1.0, 2.0]]),                                   # one row
+    np.ones((100, 3)),                                        # all rows identical
+    np.repeat(np.random.default_rng(1).normal(size=(5, 2)), 40, axis=0),  # many duplicates
+    np.random.default_rng(2).normal(size=(300, 1)),           # d = 1
+    np.random.default_rng(3).normal(size=(300, 200)),         # d = 200
+    np.random.default_rng(4).normal(size=(6, 2)),             # n < min_capacity
+])
+@pytest.mark.parametrize("mode", ["reject", "freeze"])
+def test_degenerate_data(X, mode):
+    gbc = GranularBallClustering(min_capacity=10, capacity_mode=mode).fit(X)
+    assert gbc.labels_.shape == (len(X),)
+    assert gbc.balls_.sizes.sum() == len(X)
+    np.testing.assert_array_equal(np.unique(gbc.labels_), np.arange(gbc.n_clusters_))
+    k = min(3, len(X))
+    dist, idx = gbc.kneighbors(X[:5], n_neighbors=k, scope="global")
+    assert (dist[:, 0] == 0).all()
+    assert gbc.kneighbors(X[:5], n_neighbors=k)[1].shape == (len(X[:5]), k)
+    assert np.isfinite(gbc.predict(X[:5] + 0.5)).all()
+    if np.ptp(X, axis=0).max() == 0 or len(X) < 10:
+        assert gbc.balls_.n_balls == 1
+    reg = GranularBallRegressor(min_capacity=10, capacity_mode=mode).fit(X, X[:, 0])
+    assert np.isfinite(reg.predict(X[:5])).all()
+
+
+def test_float32_stays_float32_without_a_float64_copy():
+    X = np.random.default_rng(5).normal(size=(500, 4)).astype(np.float32)
+    gbc = GranularBallClustering().fit(X)
+    assert gbc.balls_.points.dtype == np.float32
+    np.testing.assert_array_equal(gbc.balls_.points, X[gbc.balls_.order])
+    np.testing.assert_array_equal(gbc.predict(X), gbc.predict(X.astype(np.float64)))
+
+
+@pytest.mark.parametrize("Est", [GranularBallClustering, GranularBallRegressor])
+def test_pickle_round_trip_and_refit_determinism(Est):
+    X = np.random.default_rng(6).normal(size=(400, 3))
+    y = X[:, 0] ** 2
+    fit = (lambda: Est().fit(X, y)) if Est is GranularBallRegressor else (lambda: Est().fit(X))
+    a, b = fit(), fit()
+    Q = np.random.default_rng(7).normal(size=(100, 3))
+    clone = pickle.loads(pickle.dumps(a))
+    np.testing.assert_array_equal(a.predict(Q), clone.predict(Q))
+    np.testing.assert_array_equal(a.predict(Q), b.predict(Q))
+    if Est is GranularBallClustering:
+        np.testing.assert_array_equal(a.labels_, b.labels_)
+        for name in ("order", "offsets", "centers", "radii", "ball_labels", "tree_center"):
+            assert np.array_equal(getattr(a.balls_, name), getattr(b.balls_, name))

@@ -1,0 +1,140 @@
+"""Each kernel against the plain NumPy reference of tests/reference.py, on random data."""
+
+import numpy as np
+import pytest
+
+import reference as ref
+from granular_ball import GranularBallClustering, GranularBallRegressor
+from granular_ball.regression import similarity_weights
+from helpers import ball_sets, canonical, same_partition
+
+
+def random_data(kind, n, d, seed, dtype=np.float64):
+    rng = np.random.default_rng(seed)
+    if kind == "normal":
+        X = rng.normal(size=(n, d))
+    elif kind == "blobs":
+        centers = rng.normal(scale=6.0, size=(4, d))
+        X = centers[rng.integers(0, 4, n)] + rng.normal(size=(n, d))
+    elif kind == "uniform":
+        X = rng.uniform(size=(n, d))
+    else:  # "duplicates": few distinct rows, each repeated
+        X = rng.normal(size=(max(n // 7, 1), d))[rng.integers(0, max(n // 7, 1), n)]
+    return X.astype(dtype)
+
+
+CASES = [
+    ("normal", 300, 2, 10), ("blobs", 500, 3, 8), ("uniform", 257, 1, 5), ("normal", 200, 20, 10),
+    ("duplicates", 200, 2, 4), ("blobs", 1000, 8, 20), ("normal", 60, 5, 1), ("uniform", 7, 2, 10),
+]
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+@pytest.mark.parametrize("capacity_mode", ["reject", "freeze"])
+@pytest.mark.parametrize("split_test", ["dm", "none"])
+def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test):
+    X = random_data(kind, n, d, seed=n + d)
+    gbc = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode,
+                                 split_test=split_test).fit(X)
+    expected = ref.split(X, eta, capacity_mode, split_test)
+    assert ball_sets(gbc.balls_) == canonical(expected)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+def test_ball_statistics_match_definitions(kind, n, d, eta, dtype):
+    X = random_data(kind, n, d, seed=1, dtype=dtype)
+    balls = GranularBallClustering(min_capacity=eta).fit(X).balls_
+    tol = 1e-4 if dtype == np.float32 else 1e-10
+    for b in range(balls.n_balls):
+        c, u = ref.ball_stats(X, balls.members(b))
+        np.testing.assert_allclose(balls.centers[b], c, rtol=tol, atol=tol)
+        np.testing.assert_allclose(balls.radii[b], u, rtol=tol, atol=tol)
+        np.testing.assert_array_equal(balls.points[balls.offsets[b]:balls.offsets[b + 1]],
+                                      X[balls.members(b)])
+    assert balls.sizes.sum() == n
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+def test_merge_matches_reference(kind, n, d, eta):
+    X = random_data(kind, n, d, seed=2)
+    gbc = GranularBallClustering(min_capacity=eta).fit(X)
+    balls = gbc.balls_
+    expected = ref.merge(balls.centers, balls.radii)
+    assert same_partition(balls.ball_labels, expected)
+    assert gbc.n_clusters_ == len(set(expected.tolist()))
+    for b in range(balls.n_balls):
+        assert (gbc.labels_[balls.members(b)] == balls.ball_labels[b]).all()
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+def test_assignment_matches_reference(kind, n, d, eta):
+    X = random_data(kind, n, d, seed=3)
+    Q = random_data(kind, 200, d, seed=4) * 1.5
+    gbc = GranularBallClustering(min_capacity=eta).fit(X)
+    balls = gbc.balls_
+    expected = ref.assign(Q, balls.centers, balls.radii)
+    np.testing.assert_array_equal(gbc.predict_ball(Q), expected)
+    np.testing.assert_array_equal(gbc.predict(Q), balls.ball_labels[expected])
+
+
+def test_assignment_with_zero_radius_balls():
+    # Every ball holds identical rows, so all radii are 0: a query on a centre takes that
+    # ball, any other query the nearest centre.
+    X = np.repeat(np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]), 5, axis=0)
+    gbc = GranularBallClustering(min_capacity=2).fit(X)
+    assert np.all(gbc.balls_.radii == 0)
+    Q = np.array([[0.0, 0.0], [9.0, 1.0], [1.0, 8.0], [10.0, 0.0]])
+    expected = ref.assign(Q, gbc.balls_.centers, gbc.balls_.radii)
+    np.testing.assert_array_equal(gbc.predict_ball(Q), expected)
+    centers = gbc.balls_.centers[gbc.predict_ball(Q)]
+    np.testing.assert_array_equal(centers, [[0, 0], [10, 0], [0, 10], [10, 0]])
+
+
+@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+@pytest.mark.parametrize("k", [1, 5, 17])
+@pytest.mark.parametrize("kind,n,d,eta", CASES[:6])
+def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
+    X = random_data(kind, n, d, seed=5)
+    Q = random_data(kind, 60, d, seed=6)
+    gbc = GranularBallClustering(min_capacity=eta).fit(X)
+    qb = gbc.predict_ball(Q)
+    ball_of_row = np.empty(n, dtype=np.int64)
+    for b in range(gbc.balls_.n_balls):
+        ball_of_row[gbc.balls_.members(b)] = b
+    exp_d, exp_i = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb,
+                                  gbc.balls_.ball_labels[qb], k, scope)
+    dist, idx = gbc.kneighbors(Q, n_neighbors=k, scope=scope)
+    np.testing.assert_allclose(dist, exp_d, rtol=1e-10, atol=1e-12)
+    if kind != "duplicates":  # with duplicate rows, equal distances may come in any order
+        np.testing.assert_array_equal(idx, exp_i)
+    np.testing.assert_allclose(np.linalg.norm(X[idx] - Q[:, None, :], axis=2), dist, atol=1e-10)
+
+
+def test_similarity_weights_match_eq1():
+    rng = np.random.default_rng(7)
+    for k in (1, 2, 5):
+        D = rng.uniform(size=(30, k))
+        D[0] = 0.0
+        if k > 1:
+            D[1, 0] = 0.0
+        np.testing.assert_allclose(similarity_weights(D), ref.weights(D))
+        np.testing.assert_allclose(similarity_weights(D).sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+def test_regression_matches_brute_force(scope):
+    X = random_data("blobs", 400, 3, seed=8)
+    Y = np.c_[np.sin(X[:, 0]), X.sum(axis=1)]
+    Q = random_data("blobs", 50, 3, seed=9)
+    reg = GranularBallRegressor(n_neighbors=5, scope=scope, min_capacity=10).fit(X, Y)
+    gbc = reg.clusterer_
+    qb = gbc.predict_ball(Q)
+    ball_of_row = np.empty(400, dtype=np.int64)
+    for b in range(gbc.balls_.n_balls):
+        ball_of_row[gbc.balls_.members(b)] = b
+    dist, idx = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb, gbc.balls_.ball_labels[qb], 5, scope)
+    expected = np.einsum("qk,qko->qo", ref.weights(dist), Y[idx])
+    np.testing.assert_allclose(reg.predict(Q), expected, rtol=1e-10)
+    reg1 = GranularBallRegressor(n_neighbors=5, scope=scope).fit(X, Y[:, 1])
+    np.testing.assert_allclose(reg1.predict(Q), expected[:, 1], rtol=1e-10)
