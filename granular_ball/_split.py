@@ -64,13 +64,23 @@ def _swap_rows(Xw, order, i, j):
 
 
 @njit(cache=True)
-def two_way_partition(Xw, order, lo, hi, center, far_row):
-    """The paper's 2-way split of rows ``[lo, hi)``, in place.
+def _nearer_first(Xw, i, s1, s2):
+    """True when row i is at least as near to seed s1 as to seed s2 (ties go to the first)."""
+    d1 = 0.0
+    d2 = 0.0
+    for k in range(Xw.shape[1]):
+        x = Xw[i, k]
+        t1 = x - s1[k]
+        t2 = x - s2[k]
+        d1 += t1 * t1
+        d2 += t2 * t2
+    return d1 <= d2
 
-    z1 is the row farthest from ``center`` (``far_row``), z2 the row farthest from z1, the seeds
-    the midpoints (c + z1) / 2 and (c + z2) / 2; each row goes to the nearer seed, a tie to the
-    first. Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two centres.
-    """
+
+@njit(cache=True)
+def paper_seeds(Xw, lo, hi, center, far_row):
+    """The paper's seeds: (c + z1) / 2 and (c + z2) / 2, z1 the row farthest from the centre
+    (``far_row``), z2 the row farthest from z1."""
     d = Xw.shape[1]
     z1 = np.empty(d)
     for k in range(d):
@@ -90,20 +100,46 @@ def two_way_partition(Xw, order, lo, hi, center, far_row):
     for k in range(d):
         s1[k] = 0.5 * (center[k] + z1[k])
         s2[k] = 0.5 * (center[k] + Xw[z2_row, k])
+    return s1, s2
+
+
+@njit(cache=True)
+def refine_seeds(Xw, lo, hi, s1, s2, iterations):
+    """Up to ``iterations`` 2-means (Lloyd) steps from the seeds; stops early when a side empties."""
+    d = Xw.shape[1]
+    for _ in range(iterations):
+        sum1 = np.zeros(d)
+        sum2 = np.zeros(d)
+        n1 = 0
+        for i in range(lo, hi):
+            if _nearer_first(Xw, i, s1, s2):
+                n1 += 1
+                for k in range(d):
+                    sum1[k] += Xw[i, k]
+            else:
+                for k in range(d):
+                    sum2[k] += Xw[i, k]
+        n2 = hi - lo - n1
+        if n1 == 0 or n2 == 0:
+            break
+        s1 = sum1 / n1
+        s2 = sum2 / n2
+    return s1, s2
+
+
+@njit(cache=True)
+def two_way_partition(Xw, order, lo, hi, s1, s2):
+    """Move the rows of ``[lo, hi)`` nearer to seed s1 (ties included) to the front, in place.
+
+    Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's centres.
+    """
+    d = Xw.shape[1]
     sum1 = np.zeros(d)
     sum2 = np.zeros(d)
     i = lo
     j = hi - 1
     while i <= j:
-        d1 = 0.0
-        d2 = 0.0
-        for k in range(d):
-            x = Xw[i, k]
-            t1 = x - s1[k]
-            t2 = x - s2[k]
-            d1 += t1 * t1
-            d2 += t2 * t2
-        if d1 <= d2:
+        if _nearer_first(Xw, i, s1, s2):
             for k in range(d):
                 sum1[k] += Xw[i, k]
             i += 1
@@ -113,10 +149,8 @@ def two_way_partition(Xw, order, lo, hi, center, far_row):
             _swap_rows(Xw, order, i, j)
             j -= 1
     mid = i
-    n1 = mid - lo
-    n2 = hi - mid
-    c1 = sum1 / max(n1, 1)
-    c2 = sum2 / max(n2, 1)
+    c1 = sum1 / max(mid - lo, 1)
+    c2 = sum2 / max(hi - mid, 1)
     return mid, c1, c2
 
 
@@ -135,8 +169,11 @@ def _grow_2d(a, size):
 
 
 @njit(cache=True)
-def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test):
+def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test, split_iterations):
     """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
+
+    A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
+    them (0: the paper's split).
 
     ``Xw`` (n, d) and ``order`` (n,) are permuted in place. A node may split when it holds at
     least ``max(min_capacity, 2)`` rows and its rows are not all identical. Returns the tree as
@@ -172,7 +209,9 @@ def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test):
             m = a_hi - a_lo
             if m < min_split or bound[a] == 0.0:
                 continue
-            mid, c1, c2 = two_way_partition(Xw, order, a_lo, a_hi, center[a], far[a])
+            s1, s2 = paper_seeds(Xw, a_lo, a_hi, center[a], far[a])
+            s1, s2 = refine_seeds(Xw, a_lo, a_hi, s1, s2, split_iterations)
+            mid, c1, c2 = two_way_partition(Xw, order, a_lo, a_hi, s1, s2)
             n1 = mid - a_lo
             n2 = a_hi - mid
             if n1 == 0 or n2 == 0:

@@ -90,13 +90,14 @@ class GranularBalls:
         return labels
 
 
-def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm"):
+def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0):
     """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13)."""
     n = X.shape[0]
     points = np.array(X, order="C", copy=True)
     order = np.arange(n, dtype=np.int64)
     lo, _, left, right, center, radius, bound = _split.build_split_tree(
-        points, order, int(min_capacity), CAPACITY_MODES[capacity_mode], SPLIT_TESTS[split_test])
+        points, order, int(min_capacity), CAPACITY_MODES[capacity_mode], SPLIT_TESTS[split_test],
+        int(split_iterations))
     leaves = np.flatnonzero(left < 0)
     leaves = leaves[np.argsort(lo[leaves], kind="stable")]
     tree_ball = np.full(left.shape[0], -1, dtype=np.int64)
@@ -105,11 +106,24 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm"):
     return GranularBalls(points, order, offsets, radius[leaves], left, right, center, bound, tree_ball)
 
 
-def merge_paper(balls):
-    """Cluster of each ball by the paper's rule (Eq. 14), as connected components."""
+def merge_overlapping(balls, radius_scale=1.0):
+    """Cluster of each ball by Eq. 14, as connected components, with every radius multiplied
+    by ``radius_scale`` (1: the paper)."""
+    radii = balls.radii * radius_scale
     pairs, dists = _merge.candidate_pairs(
-        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_bound, balls.tree_max_u,
-        balls.tree_ball, balls.centers, balls.radii, balls.tree_depth)
-    x = _merge.overlap_counts(balls.n_balls, pairs, dists, balls.radii)
-    joined = _merge.paper_join(pairs, dists, balls.radii, x)
+        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_bound,
+        balls.tree_max_u * radius_scale, balls.tree_ball, balls.centers, radii, balls.tree_depth)
+    x = _merge.overlap_counts(balls.n_balls, pairs, dists, radii)
+    joined = _merge.paper_join(pairs, dists, radii, x)
     return _merge.components(balls.n_balls, pairs, joined)
+
+
+def extent_scale(n_features):
+    """(d + 1) / d: the radius of a uniformly filled d-ball over its mean distance to the centre."""
+    return (n_features + 1) / n_features
+
+
+MERGE_RULES = {
+    "paper": lambda balls: merge_overlapping(balls, 1.0),
+    "extent": lambda balls: merge_overlapping(balls, extent_scale(balls.centers.shape[1])),
+}

@@ -8,10 +8,9 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _assign
-from .balls import CAPACITY_MODES, SPLIT_TESTS, merge_paper, split_into_balls
+from .balls import CAPACITY_MODES, MERGE_RULES, SPLIT_TESTS, split_into_balls
 
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
-MERGE_RULES = {"paper": merge_paper}
 
 
 class GranularBallClustering(ClusterMixin, BaseEstimator):
@@ -65,13 +64,16 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "min_capacity": [Interval(Integral, 1, None, closed="left")],
         "capacity_mode": [StrOptions(set(CAPACITY_MODES))],
         "split_test": [StrOptions(set(SPLIT_TESTS))],
+        "split_iterations": [Interval(Integral, 0, None, closed="left")],
         "merge": [StrOptions(set(MERGE_RULES))],
     }
 
-    def __init__(self, min_capacity=10, capacity_mode="reject", split_test="dm", merge="paper"):
+    def __init__(self, min_capacity=10, capacity_mode="reject", split_test="dm",
+                 split_iterations=3, merge="extent"):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
+        self.split_iterations = split_iterations
         self.merge = merge
 
     def fit(self, X, y=None):
@@ -89,7 +91,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """
         self._validate_params()
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
-        balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test)
+        balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test,
+                                 self.split_iterations)
         balls.set_labels(MERGE_RULES[self.merge](balls))
         self.balls_ = balls
         self.labels_ = balls.row_labels()

@@ -7,8 +7,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .balls import CAPACITY_MODES, SPLIT_TESTS
-from .cluster import MERGE_RULES, SCOPES, GranularBallClustering
+from .cluster import SCOPES, GranularBallClustering
 
 
 def similarity_weights(distances):
@@ -43,7 +42,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     scope : {"ball", "cluster", "global"}, default="ball"
         Where neighbours are sought (see ``GranularBallClustering.kneighbors``): "ball" is the
         paper's rule, "cluster" and "global" (plain kNN) its ablations.
-    min_capacity, capacity_mode, split_test, merge
+    min_capacity, capacity_mode, split_test, split_iterations, merge
         As in ``GranularBallClustering``.
 
     Attributes
@@ -68,19 +67,17 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     _parameter_constraints = {
         "n_neighbors": [Interval(Integral, 1, None, closed="left")],
         "scope": [StrOptions(set(SCOPES))],
-        "min_capacity": [Interval(Integral, 1, None, closed="left")],
-        "capacity_mode": [StrOptions(set(CAPACITY_MODES))],
-        "split_test": [StrOptions(set(SPLIT_TESTS))],
-        "merge": [StrOptions(set(MERGE_RULES))],
+        **GranularBallClustering._parameter_constraints,
     }
 
     def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",
-                 split_test="dm", merge="paper"):
+                 split_test="dm", split_iterations=3, merge="extent"):
         self.n_neighbors = n_neighbors
         self.scope = scope
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
+        self.split_iterations = split_iterations
         self.merge = merge
 
     def __sklearn_tags__(self):
@@ -100,7 +97,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
                              multi_output=True, y_numeric=True)
         self.clusterer_ = GranularBallClustering(
             min_capacity=self.min_capacity, capacity_mode=self.capacity_mode,
-            split_test=self.split_test, merge=self.merge).fit(X)
+            split_test=self.split_test, split_iterations=self.split_iterations,
+            merge=self.merge).fit(X)
         self._y = np.asarray(y, dtype=np.float64)
         return self
 

@@ -15,15 +15,16 @@ def ball_stats(X, idx):
     return c, np.linalg.norm(X[idx] - c, axis=1).mean()
 
 
-def split(X, min_capacity, capacity_mode="reject", split_test="dm"):
-    """Algorithm 2: the balls of ``X`` as a list of sorted index arrays."""
+def split(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0):
+    """Algorithm 2: the balls of ``X`` as a list of sorted index arrays. ``split_iterations``
+    2-means steps refine the paper's seeds before the cut (0: the paper)."""
     X = np.asarray(X, dtype=np.float64)
     frontier = [np.arange(X.shape[0])]
     balls = []
     while frontier:
         nxt = []
         for idx in frontier:
-            children = _try_split(X, idx, min_capacity, capacity_mode, split_test)
+            children = _try_split(X, idx, min_capacity, capacity_mode, split_test, split_iterations)
             if children is None:
                 balls.append(np.sort(idx))
             else:
@@ -32,7 +33,7 @@ def split(X, min_capacity, capacity_mode="reject", split_test="dm"):
     return balls
 
 
-def _try_split(X, idx, min_capacity, capacity_mode, split_test):
+def _try_split(X, idx, min_capacity, capacity_mode, split_test, split_iterations):
     m = idx.shape[0]
     if m < max(min_capacity, 2):
         return None
@@ -43,6 +44,11 @@ def _try_split(X, idx, min_capacity, capacity_mode, split_test):
     z1 = X[idx[np.argmax(to_c)]]
     z2 = X[idx[np.argmax(np.linalg.norm(X[idx] - z1, axis=1))]]
     s1, s2 = (c + z1) / 2, (c + z2) / 2
+    for _ in range(split_iterations):
+        first = ((X[idx] - s1) ** 2).sum(axis=1) <= ((X[idx] - s2) ** 2).sum(axis=1)
+        if first.all() or not first.any():
+            break
+        s1, s2 = X[idx[first]].mean(axis=0), X[idx[~first]].mean(axis=0)
     first = ((X[idx] - s1) ** 2).sum(axis=1) <= ((X[idx] - s2) ** 2).sum(axis=1)
     a1, a2 = idx[first], idx[~first]
     if a1.size == 0 or a2.size == 0:
@@ -56,9 +62,10 @@ def _try_split(X, idx, min_capacity, capacity_mode, split_test):
     return [a1, a2]
 
 
-def merge(centers, radii):
-    """Eq. 14 on all pairs, then connected components: the cluster of each ball."""
+def merge(centers, radii, radius_scale=1.0):
+    """Eq. 14 on all pairs (radii times ``radius_scale``), then connected components."""
     m = centers.shape[0]
+    radii = radii * radius_scale
     dist = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
     gap = dist - (radii[:, None] + radii[None, :])
     off_diagonal = ~np.eye(m, dtype=bool)

@@ -32,11 +32,12 @@ CASES = [
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
 @pytest.mark.parametrize("capacity_mode", ["reject", "freeze"])
 @pytest.mark.parametrize("split_test", ["dm", "none"])
-def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test):
+@pytest.mark.parametrize("iterations", [0, 3])
+def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test, iterations):
     X = random_data(kind, n, d, seed=n + d)
     gbc = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode,
-                                 split_test=split_test).fit(X)
-    expected = ref.split(X, eta, capacity_mode, split_test)
+                                 split_test=split_test, split_iterations=iterations).fit(X)
+    expected = ref.split(X, eta, capacity_mode, split_test, iterations)
     assert ball_sets(gbc.balls_) == canonical(expected)
 
 
@@ -55,12 +56,13 @@ def test_ball_statistics_match_definitions(kind, n, d, eta, dtype):
     assert balls.sizes.sum() == n
 
 
+@pytest.mark.parametrize("merge", ["paper", "extent"])
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
-def test_merge_matches_reference(kind, n, d, eta):
+def test_merge_matches_reference(kind, n, d, eta, merge):
     X = random_data(kind, n, d, seed=2)
-    gbc = GranularBallClustering(min_capacity=eta).fit(X)
+    gbc = GranularBallClustering(min_capacity=eta, merge=merge).fit(X)
     balls = gbc.balls_
-    expected = ref.merge(balls.centers, balls.radii)
+    expected = ref.merge(balls.centers, balls.radii, 1.0 if merge == "paper" else (d + 1) / d)
     assert same_partition(balls.ball_labels, expected)
     assert gbc.n_clusters_ == len(set(expected.tolist()))
     for b in range(balls.n_balls):
