@@ -13,9 +13,17 @@ from ._tree import _dist
 
 
 @njit(cache=True)
+def _precedes(u_j, j, u_i, i):
+    """Ball j comes before ball i in the order (radius, id): each pair is sought from its later ball."""
+    return u_j < u_i or (u_j == u_i and j < i)
+
+
+@njit(cache=True)
 def candidate_pairs(left, right, t_center, t_bound, t_max_u, t_ball, b_center, b_radius, depth):
-    """All ball pairs i < j with |c_i - c_j| < u_i + u_j + min(u_i, u_j): every pair that
-    overlaps or that Eq. 14 could join. Returns (pairs (P, 2), centre distances (P,))."""
+    """All ball pairs with |c_i - c_j| < u_i + u_j + min(u_i, u_j): every pair that overlaps or
+    that Eq. 14 could join. Each pair is sought from its ball with the larger radius i, so
+    u_j <= u_i and the reach is at most u_i + 2 min(u_i, max u below a node).
+    Returns (pairs (P, 2), centre distances (P,))."""
     m = b_center.shape[0]
     cap = 4 * m + 16
     pairs = np.empty((cap, 2), dtype=np.int64)
@@ -30,9 +38,7 @@ def candidate_pairs(left, right, t_center, t_bound, t_max_u, t_ball, b_center, b
         while top >= 0:
             t = stack[top]
             top -= 1
-            mu = t_max_u[t]
-            reach = u + min(2.0 * mu, u + mu)
-            if _dist(q, t_center, t) - t_bound[t] >= reach:
+            if _dist(q, t_center, t) - t_bound[t] >= u + 2.0 * min(u, t_max_u[t]):
                 continue
             if left[t] >= 0:
                 stack[top + 1] = left[t]
@@ -40,11 +46,11 @@ def candidate_pairs(left, right, t_center, t_bound, t_max_u, t_ball, b_center, b
                 top += 2
                 continue
             j = t_ball[t]
-            if j <= i:
+            uj = b_radius[j]
+            if not _precedes(uj, j, u, i):
                 continue
             dc = _dist(q, b_center, j)
-            uj = b_radius[j]
-            if dc < u + uj + min(u, uj):
+            if dc < u + 2.0 * uj:
                 if n_pairs == cap:
                     cap *= 2
                     grown = np.empty((cap, 2), dtype=np.int64)
