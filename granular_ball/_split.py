@@ -85,16 +85,7 @@ def paper_seeds(Xw, lo, hi, center, far_row):
     z1 = np.empty(d)
     for k in range(d):
         z1[k] = Xw[far_row, k]
-    best = -1.0
-    z2_row = lo
-    for i in range(lo, hi):
-        s = 0.0
-        for k in range(d):
-            t = Xw[i, k] - z1[k]
-            s += t * t
-        if s > best:
-            best = s
-            z2_row = i
+    z2_row = range_stats(Xw, lo, hi, z1)[2]
     s1 = np.empty(d)
     s2 = np.empty(d)
     for k in range(d):

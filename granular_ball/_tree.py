@@ -64,12 +64,22 @@ def ratio(dist, u):
 
 
 @njit(cache=True)
-def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack):
-    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
+def _push_children(q, t, left, right, t_center, t_bound, stack, top):
+    """Push both children of node t, the one whose sphere is nearer to q last (popped first)."""
+    a = left[t]
+    b = right[t]
+    if _dist(q, t_center, a) - t_bound[a] > _dist(q, t_center, b) - t_bound[b]:
+        a, b = b, a
+    stack[top + 1] = b
+    stack[top + 2] = a
+    return top + 2
 
-    When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
-    ball with the nearest centre is returned instead.
-    """
+
+@njit(cache=True)
+def _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, use_radii,
+                      stack):
+    """(smallest ratio, its ball) over all balls; with ``use_radii`` False every radius is 1,
+    so the ratio is the distance to the centre. Ties: the smallest ball id."""
     best = _INF
     best_ball = -1
     top = 0
@@ -79,52 +89,32 @@ def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_rad
         top -= 1
         dc = _dist(q, t_center, t)
         lower = max(0.0, dc - t_bound[t])
-        if ratio(lower, t_max_u[t]) > best:
+        if ratio(lower, t_max_u[t] if use_radii else 1.0) > best:
             continue
         if left[t] < 0:
             b = t_ball[t]
-            r = ratio(dc, b_radius[b])
+            r = ratio(dc, b_radius[b] if use_radii else 1.0)
             if r < best or (r == best and b < best_ball):
                 best = r
                 best_ball = b
             continue
-        dl = _dist(q, t_center, left[t]) - t_bound[left[t]]
-        dr = _dist(q, t_center, right[t]) - t_bound[right[t]]
-        if dl <= dr:
-            stack[top + 1] = right[t]
-            stack[top + 2] = left[t]
-        else:
-            stack[top + 1] = left[t]
-            stack[top + 2] = right[t]
-        top += 2
-    if best < _INF:
-        return best_ball
-    return nearest_center_ball(q, left, right, t_center, t_bound, t_ball, stack)
+        top = _push_children(q, t, left, right, t_center, t_bound, stack, top)
+    return best, best_ball
 
 
 @njit(cache=True)
-def nearest_center_ball(q, left, right, t_center, t_bound, t_ball, stack):
-    """The ball whose centre is nearest to q, the smallest id among ties."""
-    best = _INF
-    best_ball = -1
-    top = 0
-    stack[0] = 0
-    while top >= 0:
-        t = stack[top]
-        top -= 1
-        dc = _dist(q, t_center, t)
-        if max(0.0, dc - t_bound[t]) > best:
-            continue
-        if left[t] < 0:
-            b = t_ball[t]
-            if dc < best or (dc == best and b < best_ball):
-                best = dc
-                best_ball = b
-            continue
-        stack[top + 1] = left[t]
-        stack[top + 2] = right[t]
-        top += 2
-    return best_ball
+def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack):
+    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
+
+    When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
+    ball with the nearest centre is returned instead.
+    """
+    best, ball = _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
+                                   True, stack)
+    if best < _INF:
+        return ball
+    return _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
+                             False, stack)[1]
 
 
 @njit(cache=True)
@@ -166,12 +156,4 @@ def knn_in_cluster(
             b = t_ball[t]
             scan_rows(q, Xs, order, offsets[b], offsets[b + 1], best_d, best_i)
             continue
-        dl = _dist(q, t_center, left[t])
-        dr = _dist(q, t_center, right[t])
-        if dl <= dr:
-            stack[top + 1] = right[t]
-            stack[top + 2] = left[t]
-        else:
-            stack[top + 1] = left[t]
-            stack[top + 2] = right[t]
-        top += 2
+        top = _push_children(q, t, left, right, t_center, t_bound, stack, top)
