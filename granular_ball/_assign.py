@@ -15,20 +15,21 @@ SCOPE_GLOBAL = 2
 
 
 @njit(cache=True, parallel=True)
-def assign_balls(Q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, depth):
+def assign_balls(Q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius, depth):
     """Ball of each row of ``Q``: the smallest |z - c_i| / u_i (Eq. 16)."""
     n_q = Q.shape[0]
     out = np.empty(n_q, dtype=np.int64)
     for i in prange(n_q):
         stack = np.empty(depth + 2, dtype=np.int64)
         q = Q[i].astype(np.float64)
-        out[i] = nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack)
+        out[i] = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball,
+                                    b_radius, stack)
     return out
 
 
 @njit(cache=True, parallel=True)
 def scoped_kneighbors(
-    Q, k, scope, left, right, t_center, t_bound, t_max_u, t_ball, t_cluster, b_radius,
+    Q, k, scope, left, right, t_center, t_bound, t_center_bound, t_max_u, t_ball, t_cluster, b_radius,
     ball_labels, cluster_sizes, offsets, Xs, order, depth,
 ):
     """k nearest training rows of each query within its ball, its cluster, or all rows.
@@ -44,7 +45,8 @@ def scoped_kneighbors(
     for i in prange(n_q):
         stack = np.empty(depth + 2, dtype=np.int64)
         q = Q[i].astype(np.float64)
-        b = nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack)
+        b = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius,
+                               stack)
         balls[i] = b
         best_d = np.full(k, np.inf)
         best_i = np.full(k, np.iinfo(np.int64).max)

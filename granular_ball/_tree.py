@@ -3,7 +3,9 @@
 Every node of the split tree is a bounding sphere: ``center`` (the mean of its rows) and
 ``bound`` (the largest distance of a row to it). A ball's centre is a mean of rows inside a
 node's sphere, so it lies inside that sphere too; both facts give the lower bounds that prune
-the searches below. Distances are Euclidean, computed in float64.
+the searches below. A search for ball centres may pass ``center_bound`` (the sphere around the
+centres below a node) as its ``t_bound``; a search for rows passes ``bound``. Distances are
+Euclidean, computed in float64.
 """
 
 import numpy as np
@@ -30,6 +32,34 @@ def subtree_common(left, right, leaf_value):
         if left[t] >= 0:
             a = out[left[t]]
             out[t] = a if a == out[right[t]] else -1
+    return out
+
+
+@njit(cache=True)
+def center_bound(left, right, t_center, t_ball):
+    """For each node, the largest distance from its centre to a ball centre below it.
+
+    The ratio search and the merge look for ball centres, not rows, so this sphere (0 at a
+    leaf) bounds them more tightly than the rows' ``bound``.
+    """
+    n_nodes = left.shape[0]
+    parent = np.full(n_nodes, -1, dtype=np.int64)
+    for t in range(n_nodes):
+        if left[t] >= 0:
+            parent[left[t]] = t
+            parent[right[t]] = t
+    out = np.zeros(n_nodes)
+    for leaf in range(n_nodes):
+        if t_ball[leaf] < 0:
+            continue
+        t = parent[leaf]
+        while t >= 0:
+            s = 0.0
+            for k in range(t_center.shape[1]):
+                diff = t_center[t, k] - t_center[leaf, k]
+                s += diff * diff
+            out[t] = max(out[t], np.sqrt(s))
+            t = parent[t]
     return out
 
 

@@ -34,7 +34,8 @@ class GranularBalls:
         Cluster of each ball after the merge (Eq. 14).
     tree_* : ndarray
         The split tree (T nodes, parents before children): children ``tree_left`` and
-        ``tree_right`` (-1 at a leaf), bounding spheres ``tree_center`` and ``tree_bound``,
+        ``tree_right`` (-1 at a leaf), bounding spheres ``tree_center`` with ``tree_bound``
+        (around the rows) or ``tree_center_bound`` (around the ball centres),
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
         node) and ``tree_cluster`` (the cluster all balls below a node share, else -1).
     """
@@ -53,6 +54,7 @@ class GranularBalls:
         self.tree_ball = tree_ball
         self.leaves = np.flatnonzero(tree_ball >= 0)[np.argsort(tree_ball[tree_ball >= 0])]
         self.centers = tree_center[self.leaves]
+        self.tree_center_bound = _tree.center_bound(tree_left, tree_right, tree_center, tree_ball)
         self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
         self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
         self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
@@ -111,7 +113,7 @@ def merge_overlapping(balls, radius_scale=1.0):
     by ``radius_scale`` (1: the paper)."""
     radii = balls.radii * radius_scale
     pairs, dists = _merge.candidate_pairs(
-        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_bound,
+        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_center_bound,
         balls.tree_max_u * radius_scale, balls.tree_ball, balls.centers, radii, balls.tree_depth)
     x = _merge.overlap_counts(balls.n_balls, pairs, dists, radii)
     joined = _merge.paper_join(pairs, dists, radii, x)

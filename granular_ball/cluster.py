@@ -111,7 +111,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """
         X = self._query(X)
         b = self.balls_
-        return _assign.assign_balls(X, b.tree_left, b.tree_right, b.tree_center, b.tree_bound,
+        return _assign.assign_balls(X, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound,
                                     b.tree_max_u, b.tree_ball, b.radii, b.tree_depth)
 
     def predict(self, X):
@@ -163,6 +163,6 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         b = self.balls_
         dist, idx, _ = _assign.scoped_kneighbors(
             X, int(n_neighbors), SCOPES[scope], b.tree_left, b.tree_right, b.tree_center,
-            b.tree_bound, b.tree_max_u, b.tree_ball, b.tree_cluster, b.radii, b.ball_labels,
-            b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth)
+            b.tree_bound, b.tree_center_bound, b.tree_max_u, b.tree_ball, b.tree_cluster, b.radii,
+            b.ball_labels, b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth)
         return (dist, idx) if return_distance else idx

@@ -10,6 +10,8 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 from granular_ball import GranularBallClustering, GranularBallRegressor
 
 
+# No expected failures. check_array_api_input skips itself (SCIPY_ARRAY_API unset): the
+# estimators take NumPy arrays only, since their kernels are Numba functions over NumPy memory.
 @parametrize_with_checks([GranularBallClustering(), GranularBallRegressor()])
 def test_sklearn_compatible(estimator, check):
     check(estimator)
