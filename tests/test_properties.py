@@ -55,6 +55,8 @@ def test_ball_statistics_and_capacity(spec):
         assert balls.n_balls == 1
 
 
+# Exact duplicate rows ("repeats") tie for the farthest point, and ties go to the first row in
+# the current order, so the invariances below hold for data without such ties.
 @given(data_specs.filter(lambda s: s["spread"] != "repeats"), st.integers(0, 2**32 - 1))
 def test_partition_invariant_under_row_permutation(spec, perm_seed):
     X = draw_data(spec)
