@@ -160,9 +160,14 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
                 f"n_samples_fit = {n_fit}.")
         if scope not in SCOPES:
             raise ValueError(f"scope must be one of {sorted(SCOPES)}, got {scope!r}.")
+        dist, idx = self._scoped_kneighbors(X, n_neighbors, scope)
+        return (dist, idx) if return_distance else idx
+
+    def _scoped_kneighbors(self, X, n_neighbors, scope):
+        """kneighbors on rows already validated, with arguments already checked."""
         b = self.balls_
         dist, idx, _ = _assign.scoped_kneighbors(
             X, int(n_neighbors), SCOPES[scope], b.tree_left, b.tree_right, b.tree_center,
             b.tree_bound, b.tree_center_bound, b.tree_max_u, b.tree_ball, b.tree_cluster, b.radii,
             b.ball_labels, b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth)
-        return (dist, idx) if return_distance else idx
+        return dist, idx

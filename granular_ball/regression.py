@@ -96,9 +96,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         X, y = validate_data(self, X, y, dtype=[np.float64, np.float32], order="C",
                              multi_output=True, y_numeric=True)
         self.clusterer_ = GranularBallClustering(
-            min_capacity=self.min_capacity, capacity_mode=self.capacity_mode,
-            split_test=self.split_test, split_iterations=self.split_iterations,
-            merge=self.merge).fit(X)
+            **{name: getattr(self, name) for name in GranularBallClustering._parameter_constraints}
+        ).fit(X)
         self._y = np.asarray(y, dtype=np.float64)
         return self
 
@@ -116,7 +115,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
         k = min(self.n_neighbors, self._y.shape[0])
-        dist, idx = self.clusterer_.kneighbors(X, n_neighbors=k, scope=self.scope)
+        dist, idx = self.clusterer_._scoped_kneighbors(X, k, self.scope)
         weights = similarity_weights(dist)
         if self._y.ndim == 1:
             return np.einsum("qk,qk->q", weights, self._y[idx])
