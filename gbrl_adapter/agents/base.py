@@ -1,0 +1,54 @@
+"""What the agents share: small MLPs, torch seeding, and save/load of their state."""
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def mlp(in_dim, hidden, out_dim, out_activation=None):
+    """Linear-ReLU layers of widths ``hidden``, then a linear output (Table 3)."""
+    layers, width = [], in_dim
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    layers.append(nn.Linear(width, out_dim))
+    if out_activation is not None:
+        layers.append(out_activation)
+    return nn.Sequential(*layers)
+
+
+def as_tensor(array, device):
+    return torch.as_tensor(np.asarray(array, dtype=np.float32), device=device)
+
+
+class Agent:
+    """The interface every backbone offers to the training loops.
+
+    ``act(obs, explore)`` gives one action in [-1, 1]^d (or an int for a discrete space);
+    ``value(obs, actions)`` the critic's Q(s, a) (V(s) for PPO, which ignores ``actions``) for a
+    batch; ``state_dict``/``load_state_dict`` cover networks, optimisers and the noise RNG.
+    """
+
+    on_policy = False
+
+    def __init__(self, obs_dim, action_dim, discrete, seed, device):
+        self.obs_dim, self.action_dim, self.discrete = int(obs_dim), int(action_dim), bool(discrete)
+        self.device = torch.device(device)
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+
+    def modules(self):
+        """Name -> nn.Module or optimiser, everything ``state_dict`` saves."""
+        raise NotImplementedError
+
+    def state_dict(self):
+        return {"modules": {name: m.state_dict() for name, m in self.modules().items()},
+                "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state):
+        modules = self.modules()
+        if set(state["modules"]) != set(modules):
+            raise ValueError(f"checkpoint holds {sorted(state['modules'])}, this agent {sorted(modules)}")
+        for name, module in modules.items():
+            module.load_state_dict(state["modules"][name])
+        self.rng.bit_generator.state = state["rng"]

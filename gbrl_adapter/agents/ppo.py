@@ -1,0 +1,141 @@
+"""PPO (Schulman et al., 2017) with GAE, for Box (Gaussian, tanh mean) and Discrete action spaces."""
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .base import Agent, as_tensor, mlp
+
+
+class PPO(Agent):
+    """Clipped-ratio PPO; its critic is V(s), so GBRL approximates V instead of Q (Sec. 4.3).
+
+    ``update(rollout, next_values=None)`` takes one rollout (arrays ``obs, actions, log_probs,
+    rewards, next_obs, terminated, episode_end``) and runs ``epochs`` passes of minibatches.
+    The TD residual is delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t); GBRL's stage 2
+    passes r_hat as the rewards and ``next_values`` = V_hat(s_{t+1}) from the balls.
+    """
+
+    on_policy = True
+
+    def __init__(self, obs_dim, action_dim, *, discrete=False, hidden=(256, 128), actor_lr=1e-4,
+                 critic_lr=1e-3, gamma=0.99, gae_lambda=0.95, clip_range=0.2, epochs=10,
+                 minibatch_size=64, rollout_steps=1024, entropy_coef=0.0, init_log_std=-0.5,
+                 seed=0, device="cpu"):
+        super().__init__(obs_dim, action_dim, discrete, seed, device)
+        self.gamma, self.gae_lambda, self.clip_range = gamma, gae_lambda, clip_range
+        self.epochs, self.minibatch_size, self.rollout_steps = epochs, minibatch_size, rollout_steps
+        self.entropy_coef = entropy_coef
+        out = None if discrete else nn.Tanh()
+        self.actor = mlp(obs_dim, hidden, action_dim, out).to(self.device)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std), device=self.device))
+        self.critic = mlp(obs_dim, hidden, 1).to(self.device)
+        actor_params = list(self.actor.parameters()) + ([] if discrete else [self.log_std])
+        self.actor_opt = torch.optim.Adam(actor_params, lr=actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+
+    def modules(self):
+        return {"actor": self.actor, "critic": self.critic, "actor_opt": self.actor_opt,
+                "critic_opt": self.critic_opt, "log_std": _ParameterModule(self.log_std)}
+
+    def state_dict(self):
+        return {**super().state_dict(), "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state):
+        super().load_state_dict(state)
+        self.generator.set_state(state["generator"])
+
+    def _distribution(self, obs):
+        out = self.actor(obs)
+        if self.discrete:
+            return torch.distributions.Categorical(logits=out)
+        return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
+
+    def _log_prob(self, dist, actions):
+        if self.discrete:
+            return dist.log_prob(actions.reshape(-1).long())
+        return dist.log_prob(actions).sum(-1)
+
+    @torch.no_grad()
+    def sample(self, obs):
+        """One exploring action and its log-probability (the rollout's behaviour policy)."""
+        dist = self._distribution(as_tensor(obs, self.device).reshape(1, -1))
+        if self.discrete:
+            probs = dist.probs[0]
+            action = torch.multinomial(probs, 1, generator=self.generator)
+        else:
+            noise = torch.randn(dist.mean.shape, generator=self.generator, device=self.device)
+            action = (dist.mean + dist.stddev * noise)[0]
+        log_prob = self._log_prob(dist, action.reshape(1, -1).float())
+        return action.cpu().numpy().astype(np.float32), float(log_prob[0])
+
+    @torch.no_grad()
+    def act(self, obs, explore=False):
+        if explore:
+            return self.sample(obs)[0]
+        out = self.actor(as_tensor(obs, self.device).reshape(1, -1))[0]
+        if self.discrete:
+            return np.array([int(out.argmax())], dtype=np.float32)
+        return out.cpu().numpy().astype(np.float32)
+
+    @torch.no_grad()
+    def target_actions(self, obs):
+        """The greedy action for a batch: pi(s') at which V_hat(s') is looked up."""
+        out = self.actor(as_tensor(obs, self.device))
+        if self.discrete:
+            return out.argmax(1, keepdim=True).float().cpu().numpy()
+        return out.cpu().numpy()
+
+    @torch.no_grad()
+    def value(self, obs, actions=None):
+        return self.critic(as_tensor(obs, self.device)).squeeze(1).cpu().numpy()
+
+    def advantages(self, rollout, next_values=None):
+        """GAE(gamma, lambda) over one rollout; the trace is cut at every episode end."""
+        values = self.value(rollout["obs"])
+        nxt = self.value(rollout["next_obs"]) if next_values is None else np.asarray(next_values)
+        delta = rollout["rewards"] + self.gamma * (1.0 - rollout["terminated"]) * nxt - values
+        adv = np.zeros_like(delta, dtype=np.float64)
+        running = 0.0
+        for t in range(len(delta) - 1, -1, -1):
+            running = delta[t] + self.gamma * self.gae_lambda * (1.0 - rollout["episode_end"][t]) * running
+            adv[t] = running
+        return adv.astype(np.float32), (adv + values).astype(np.float32)
+
+    def update(self, rollout, next_values=None):
+        adv, returns = self.advantages(rollout, next_values)
+        dev = self.device
+        obs, actions = as_tensor(rollout["obs"], dev), as_tensor(rollout["actions"], dev)
+        old_log_prob = as_tensor(rollout["log_probs"], dev)
+        adv_t, returns_t = as_tensor(adv, dev), as_tensor(returns, dev)
+        n = len(adv)
+        info = {}
+        for _ in range(self.epochs):
+            for idx in np.array_split(self.rng.permutation(n), max(1, n // self.minibatch_size)):
+                idx_t = torch.as_tensor(idx, device=dev)
+                a = adv_t[idx_t]
+                a = (a - a.mean()) / (a.std() + 1e-8) if len(idx) > 1 else a
+                dist = self._distribution(obs[idx_t])
+                ratio = torch.exp(self._log_prob(dist, actions[idx_t]) - old_log_prob[idx_t])
+                clipped = ratio.clamp(1.0 - self.clip_range, 1.0 + self.clip_range)
+                actor_loss = -torch.min(ratio * a, clipped * a).mean()
+                actor_loss = actor_loss - self.entropy_coef * dist.entropy().mean()
+                self.actor_opt.zero_grad()
+                actor_loss.backward()
+                self.actor_opt.step()
+                critic_loss = F.mse_loss(self.critic(obs[idx_t]).squeeze(1), returns_t[idx_t])
+                self.critic_opt.zero_grad()
+                critic_loss.backward()
+                self.critic_opt.step()
+                info = {"actor_loss": actor_loss.item(), "critic_loss": critic_loss.item()}
+        return info
+
+
+class _ParameterModule(nn.Module):
+    """Wraps a bare parameter so that it saves and loads like the networks."""
+
+    def __init__(self, parameter):
+        super().__init__()
+        self.parameter = parameter

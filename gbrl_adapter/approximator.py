@@ -1,0 +1,107 @@
+"""Value approximation in the latent space: (s, a) -> z -> neighbours in z -> (r_hat, Q_hat) (Eq. 15-16).
+
+``segmenter="gb"`` is the paper's GBR, through ``granular_ball.GranularBallRegressor`` with the
+scopes "ball" (Eq. 16), "cluster" and "global" (plain kNN, Fig. 5's ablation). "kmeans" and
+"dbscan" are Table 12's drop-in segmenters: a query's neighbours are sought inside the cluster it
+is assigned to (KMeans' nearest centre; DBSCAN's nearest core sample within eps, otherwise the
+whole space, Eq. 2's second case), with the same weights (Eq. 1).
+"""
+
+import numpy as np
+from sklearn.cluster import DBSCAN, KMeans
+from sklearn.neighbors import NearestNeighbors
+
+from granular_ball import GranularBallRegressor
+from granular_ball.regression import similarity_weights
+
+SEGMENTERS = ("gb", "kmeans", "dbscan")
+
+
+class SegmentRegressor:
+    """Eq. 15 with neighbours inside the clusters of a scikit-learn clusterer (KMeans or DBSCAN)."""
+
+    def __init__(self, segmenter, n_neighbors=5, seed=0, **params):
+        if segmenter == "kmeans":
+            self.clusterer = KMeans(n_clusters=params.get("n_clusters", 10), n_init=1, random_state=seed)
+        elif segmenter == "dbscan":
+            self.clusterer = DBSCAN(eps=params.get("eps", 0.5), min_samples=params.get("min_samples", 5))
+        else:
+            raise ValueError(f"unknown segmenter {segmenter!r}; known: {SEGMENTERS}")
+        self.segmenter, self.n_neighbors = segmenter, n_neighbors
+
+    def fit(self, Z, y):
+        self.labels_ = self.clusterer.fit(Z).labels_
+        self._Z, self._y = Z, np.asarray(y, dtype=np.float64)
+        self._global = NearestNeighbors().fit(Z)
+        self._members = {c: np.flatnonzero(self.labels_ == c) for c in np.unique(self.labels_) if c >= 0}
+        self._index = {c: NearestNeighbors().fit(Z[m]) for c, m in self._members.items()}
+        if self.segmenter == "dbscan" and len(self.clusterer.core_sample_indices_):
+            self._core = NearestNeighbors(n_neighbors=1).fit(Z[self.clusterer.core_sample_indices_])
+        return self
+
+    def _assign(self, Z):
+        if self.segmenter == "kmeans":
+            return self.clusterer.predict(Z)
+        if not hasattr(self, "_core"):
+            return np.full(len(Z), -1)
+        dist, idx = self._core.kneighbors(Z)
+        labels = self.labels_[self.clusterer.core_sample_indices_[idx[:, 0]]]
+        return np.where(dist[:, 0] <= self.clusterer.eps, labels, -1)
+
+    def predict(self, Z):
+        labels = self._assign(Z)
+        out = np.zeros((len(Z),) + self._y.shape[1:])
+        for c in np.unique(labels):
+            rows = np.flatnonzero(labels == c)
+            if c < 0:
+                index, members = self._global, np.arange(len(self._Z))
+            else:
+                index, members = self._index[c], self._members[c]
+            k = min(self.n_neighbors, len(members))
+            dist, idx = index.kneighbors(Z[rows], n_neighbors=k)
+            weights = similarity_weights(dist)
+            out[rows] = np.einsum("qk,qk...->q...", weights, self._y[members[idx]])
+        return out
+
+
+class ValueApproximator:
+    """Holds D*'s latent codes with their reward and value; answers (r_hat, Q_hat) for new pairs.
+
+    ``encoder`` is a ``LatentEncoder``; ``values`` are the critic's Q(s, a) (V(s) for PPO).
+    """
+
+    def __init__(self, encoder, *, segmenter="gb", n_neighbors=5, scope="ball", min_capacity=10,
+                 segmenter_params=None, seed=0):
+        if segmenter not in SEGMENTERS:
+            raise ValueError(f"unknown segmenter {segmenter!r}; known: {SEGMENTERS}")
+        self.encoder, self.segmenter, self.n_neighbors = encoder, segmenter, n_neighbors
+        self.scope, self.min_capacity = scope, min_capacity
+        self.segmenter_params, self.seed = dict(segmenter_params or {}), seed
+        self.regressor = None
+
+    def fit(self, obs, actions, rewards, values):
+        """Encode D*, build the segmentation (the balls, Eq. 10-14) and keep r and Q per sample."""
+        Z = self.encoder.encode(obs, actions)
+        y = np.column_stack([rewards, values]).astype(np.float64)
+        if self.segmenter == "gb":
+            self.regressor = GranularBallRegressor(n_neighbors=self.n_neighbors, scope=self.scope,
+                                                   min_capacity=self.min_capacity)
+        else:
+            self.regressor = SegmentRegressor(self.segmenter, self.n_neighbors, self.seed,
+                                              **self.segmenter_params)
+        self.regressor.fit(Z, y)
+        return self
+
+    @property
+    def n_segments(self):
+        """The number of balls (GB) or clusters (others) in the current segmentation."""
+        if self.segmenter == "gb":
+            return self.regressor.clusterer_.balls_.n_balls
+        return len(self.regressor._members)
+
+    def predict(self, obs, actions):
+        """(r_hat, Q_hat) for a batch of pairs (Eq. 15), each of shape (n,)."""
+        if self.regressor is None:
+            raise RuntimeError("the approximator has not been fitted on D* yet")
+        y = self.regressor.predict(self.encoder.encode(obs, actions))
+        return y[:, 0], y[:, 1]

@@ -1,0 +1,226 @@
+"""The ``gbrl`` command: pretrain (stage 1), finetune (stage 2, reward-free), evaluate, run (both).
+
+    gbrl run                        # gridmaze, TD3, a few minutes on 2 cores
+    gbrl run --scenario pointmaze --algo ddpg --pretrain-steps 200000
+    gbrl pretrain --run-dir runs/a && gbrl finetune --run-dir runs/a && gbrl evaluate --run-dir runs/a
+"""
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from .agents import AGENTS
+from .approximator import SEGMENTERS
+from .config import Config
+from .scenarios import SCENARIOS
+from .training import CHECKPOINT, Trainer, evaluate, read_checkpoint
+
+DEFAULTS = Config()
+HELP = {
+    "scenario": "named pair of simple and complex scenarios",
+    "simple_env": "gymnasium id of the simple scenario (overrides --scenario)",
+    "complex_env": "gymnasium id of the complex scenario (overrides --scenario)",
+    "algo": "backbone: ddpg and td3 need a Box action space, ppo takes Box or Discrete",
+    "seed": "seed of every random number generator of the run",
+    "device": "torch device, e.g. cpu or cuda",
+    "threads": "torch CPU threads (1 measured fastest for these small networks on 2 cores)",
+    "pretrain_steps": "stage 1 environment steps in the simple scenario",
+    "finetune_steps": "stage 2 environment steps in the complex scenario",
+    "learning_starts": "stage 1 steps of uniform random actions before learning",
+    "eval_every": "evaluate the greedy policy in both scenarios every this many steps",
+    "eval_episodes": "episodes per evaluation",
+    "checkpoint_every": "write the checkpoint every this many steps",
+    "finetune_reward": "fine-tune with the complex scenario's true reward (a baseline, not GBRL)",
+    "actor_lr": "actor learning rate (default: the algorithm's, Table 5)",
+    "critic_lr": "critic learning rate (default: the algorithm's, Table 5)",
+    "gamma": "discount factor",
+    "batch_size": "minibatch size of agent and VAE updates",
+    "buffer_size": "capacity of the replay buffer D",
+    "exploration_noise": "std of the Gaussian action noise (DDPG, TD3)",
+    "rollout_steps": "PPO rollout length",
+    "latent_dim": "dimension of the latent space z",
+    "vae_hidden": "hidden width of the VAE (Table 4)",
+    "vae_lr": "VAE learning rate",
+    "kl_weight": "weight of the KL term in L_VAE (Eq. 6)",
+    "beta": "weight of the dynamics loss L_dy (Eq. 9)",
+    "vanilla_vae": "drop the dynamics head and L_dy (Table 2's vanilla VAE)",
+    "vae_every": "stage 1: VAE update every this many steps",
+    "vae_steps": "minibatch steps per VAE update",
+    "segmenter": "segmentation of z: gb (the paper), or kmeans / dbscan (Table 12)",
+    "min_capacity": "eta, the granular balls' minimum capacity (Table 6)",
+    "n_neighbors": "k of Eq. 15 (Table 6)",
+    "scope": "where neighbours are sought: ball (Eq. 16), cluster, or global (plain kNN)",
+    "rebuild_every": "stage 2: retrain the VAE and rebuild the balls every this many steps",
+    "value_timing": "label a transition when it is used (update) or when collected (collect)",
+    "refresh_values": "rebuild the balls with the critic's current values on all of D*",
+}
+CHOICES = {"scenario": sorted(SCENARIOS), "algo": sorted(AGENTS), "segmenter": list(SEGMENTERS),
+           "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"]}
+
+
+def _add_config_options(parser):
+    for f in dataclasses.fields(Config):
+        if f.name in ("hidden", "segmenter_params"):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        default = getattr(DEFAULTS, f.name)
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                                help=f"{HELP[f.name]} (default: {default})")
+            continue
+        kind = {int: int, float: float}.get(type(default), str)
+        if f.name in ("actor_lr", "critic_lr"):
+            kind = float
+        parser.add_argument(flag, type=kind, default=None, choices=CHOICES.get(f.name),
+                            help=f"{HELP[f.name]} (default: {default})")
+    parser.add_argument("--hidden", type=int, nargs="+", default=None,
+                        help=f"hidden widths of actor and critic (default: {' '.join(map(str, DEFAULTS.hidden))})")
+
+
+def _given(args):
+    names = [f.name for f in dataclasses.fields(Config)]
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="gbrl", description="GBRL: train a policy in a simple scenario, then fine-tune it in a "
+        "complex one without reward, through granular balls in a learned latent space.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    specs = {
+        "run": "stage 1 and stage 2, then a table: zero-shot vs after GBRL fine-tuning",
+        "pretrain": "stage 1: train in the simple scenario with reward, build the balls",
+        "finetune": "stage 2: fine-tune in the complex scenario without reward",
+        "evaluate": "evaluate a run's policy in both scenarios (or --env)",
+    }
+    for name, text in specs.items():
+        p = sub.add_parser(name, help=text, description=text)
+        p.add_argument("--run-dir", type=Path, default=None,
+                       help="run directory (default: runs/<scenario>-<algo>-seed<seed>)")
+        if name == "evaluate":
+            p.add_argument("--env", default=None, help="gymnasium id to evaluate in")
+            p.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+            continue
+        p.add_argument("--resume", action="store_true",
+                       help="continue the run directory's checkpoint (after an interruption)")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        _add_config_options(p)
+    return parser
+
+
+def _run_dir(args, config):
+    if args.run_dir is not None:
+        return args.run_dir
+    name = config.scenario if config.simple_env is None else config.simple_env
+    return Path("runs") / f"{name}-{config.algo}-seed{config.seed}"
+
+
+def _trainer(args, need_stage1=False):
+    given = _given(args)
+    config = Config(**given)
+    run_dir = _run_dir(args, config)
+    checkpoint = run_dir / CHECKPOINT
+    progress = not args.no_progress and sys.stderr.isatty()
+    if need_stage1 or args.resume:
+        if not checkpoint.exists():
+            what = "stage 1's" if need_stage1 else "a"
+            raise ValueError(f"{run_dir} holds no checkpoint; {what} checkpoint is needed "
+                             f"(run `gbrl pretrain --run-dir {run_dir}` first)")
+        return Trainer.load(checkpoint, run_dir=run_dir, progress=progress, overrides=given)
+    if checkpoint.exists():
+        raise ValueError(f"{run_dir} already holds a checkpoint: pass --resume to continue it, "
+                         f"or choose another --run-dir")
+    return Trainer(config, run_dir=run_dir, progress=progress)
+
+
+def _evaluate_both(trainer, episodes, label):
+    rows = []
+    for env_id in (trainer.simple_id, trainer.complex_id):
+        result = evaluate(trainer.agent, env_id, episodes, 20_000 + trainer.config.seed, trainer.discrete)
+        rows.append({"policy": label, "env": env_id, **result})
+    return rows
+
+
+def format_table(rows):
+    lines = [f"{'policy':<34} {'scenario':<28} {'success':>7} {'return':>8} {'length':>7}"]
+    for r in rows:
+        lines.append(f"{r['policy']:<34} {r['env']:<28} {r['success']:>7.2f} {r['return']:>8.3f} "
+                     f"{r['length']:>7.1f}")
+    return "\n".join(lines)
+
+
+def _finish(trainer, rows):
+    from .plots import latent_space, learning_curves
+
+    out = trainer.run_dir
+    (out / "results.json").write_text(json.dumps(rows, indent=2))
+    learning_curves(out / "log.csv", out / "learning_curves.png")
+    latent_space(trainer, out / "latent_space.png")
+    print(format_table(rows))
+    print(f"\nrun directory: {out}")
+
+
+def cmd_run(args):
+    trainer = _trainer(args)
+    episodes = trainer.config.eval_episodes
+    results_path = trainer.run_dir / "stage1_results.json"
+    if trainer.stage == "pretrain":
+        trainer.pretrain()
+        results_path.write_text(json.dumps(_evaluate_both(trainer, episodes, "stage 1 (simple-trained)")))
+    rows = json.loads(results_path.read_text())
+    trainer.finetune()
+    how = "with reward" if trainer.config.finetune_reward else "GBRL, no reward"
+    rows += [r for r in _evaluate_both(trainer, episodes, f"stage 2 ({how})") if r["env"] == trainer.complex_id]
+    _finish(trainer, rows)
+
+
+def cmd_pretrain(args):
+    trainer = _trainer(args)
+    trainer.pretrain()
+    rows = _evaluate_both(trainer, trainer.config.eval_episodes, "stage 1 (simple-trained)")
+    (trainer.run_dir / "stage1_results.json").write_text(json.dumps(rows))
+    print(format_table(rows))
+
+
+def cmd_finetune(args):
+    trainer = _trainer(args, need_stage1=True)
+    trainer.finetune()
+    how = "with reward" if trainer.config.finetune_reward else "GBRL, no reward"
+    _finish(trainer, _evaluate_both(trainer, trainer.config.eval_episodes, f"stage 2 ({how})"))
+
+
+def cmd_evaluate(args):
+    if args.run_dir is None:
+        raise ValueError("evaluate needs --run-dir")
+    state = read_checkpoint(args.run_dir / CHECKPOINT)
+    trainer = Trainer.load(args.run_dir / CHECKPOINT)
+    label = f"after {state['stage']}" if state["stage"] != "done" else "fine-tuned"
+    if args.env is None:
+        rows = _evaluate_both(trainer, args.episodes, label)
+    else:
+        rows = [{"policy": label, "env": args.env,
+                 **evaluate(trainer.agent, args.env, args.episodes, 20_000, trainer.discrete)}]
+    print(format_table(rows))
+
+
+COMMANDS = {"run": cmd_run, "pretrain": cmd_pretrain, "finetune": cmd_finetune, "evaluate": cmd_evaluate}
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        COMMANDS[args.command](args)
+    except ValueError as err:
+        print(f"gbrl: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ngbrl: interrupted; the last checkpoint is in the run directory (use --resume)",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

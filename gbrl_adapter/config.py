@@ -1,0 +1,80 @@
+"""The resolved settings of a GBRL run: one flat dataclass, saved as JSON in the run directory."""
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Config:
+    """Defaults are the paper's where it gives them (Tables 3-6, Sec. C.3) and small budgets."""
+
+    scenario: str = "gridmaze"
+    simple_env: str | None = None
+    complex_env: str | None = None
+    algo: str = "td3"
+    seed: int = 0
+    device: str = "cpu"
+    threads: int = 1
+    # budgets (environment steps)
+    pretrain_steps: int = 20_000
+    finetune_steps: int = 20_000
+    learning_starts: int = 1_000
+    eval_every: int = 5_000
+    eval_episodes: int = 10
+    checkpoint_every: int = 5_000
+    finetune_reward: bool = False  # True: fine-tune with the true reward (a baseline, not GBRL)
+    # backbone (Tables 3 and 5); None picks each algorithm's own default
+    hidden: tuple = (256, 128)
+    actor_lr: float | None = None
+    critic_lr: float | None = None
+    gamma: float = 0.99
+    batch_size: int = 128
+    buffer_size: int = 100_000
+    exploration_noise: float = 0.1
+    rollout_steps: int = 1024
+    # representation (Table 4, Sec. C.3)
+    latent_dim: int = 5
+    vae_hidden: int = 256
+    vae_lr: float = 1e-4
+    kl_weight: float = 0.5
+    beta: float = 5.0
+    vanilla_vae: bool = False
+    vae_every: int = 1_000
+    vae_steps: int = 200
+    # granular balls and value approximation (Table 6, Eq. 15-16)
+    segmenter: str = "gb"
+    min_capacity: int = 10
+    n_neighbors: int = 5
+    scope: str = "ball"
+    rebuild_every: int = 5_000
+    value_timing: str = "update"
+    refresh_values: bool = True
+    segmenter_params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.hidden = tuple(self.hidden)
+
+    def to_json(self):
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values):
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown config keys: {sorted(unknown)}")
+        return cls(**values)
+
+    def agent_kwargs(self):
+        """Keyword arguments for the backbone's constructor."""
+        kwargs = {"hidden": self.hidden, "gamma": self.gamma, "seed": self.seed, "device": self.device}
+        if self.actor_lr is not None:
+            kwargs["actor_lr"] = self.actor_lr
+        if self.critic_lr is not None:
+            kwargs["critic_lr"] = self.critic_lr
+        if self.algo == "ppo":
+            kwargs["rollout_steps"] = self.rollout_steps
+        else:
+            kwargs["exploration_noise"] = self.exploration_noise
+        return kwargs

@@ -1,0 +1,126 @@
+"""Named pairs of a simple and a complex scenario with the same task logic, and the reward wall.
+
+``gridmaze``  GridMaze-Small-v0 -> GridMaze-Large-v0 (built in, the default).
+``pointmaze`` PointMaze_Medium-v3 -> PointMaze_Large-v3 (gymnasium-robotics, dense reward).
+``doorkey``   MiniGrid-DoorKey-5x5-v0 -> MiniGrid-DoorKey-8x8-v0 (minigrid, PPO only).
+Any two gymnasium ids with matching spaces work as well. Observations reach the agents as flat
+float32 vectors; ``HiddenReward`` keeps the complex scenario's reward away from stage 2.
+"""
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+SCENARIOS = {
+    "gridmaze": ("GridMaze-Small-v0", "GridMaze-Large-v0"),
+    "pointmaze": ("PointMaze_Medium-v3", "PointMaze_Large-v3"),
+    "doorkey": ("MiniGrid-DoorKey-5x5-v0", "MiniGrid-DoorKey-8x8-v0"),
+}
+_PLUGINS = {"PointMaze": "gymnasium_robotics", "MiniGrid": "minigrid"}
+
+
+def register_gridmaze():
+    for name, layout in (("GridMaze-Small-v0", "small"), ("GridMaze-Large-v0", "large")):
+        if name not in gym.registry:
+            gym.register(name, entry_point="gbrl_adapter.gridmaze:GridMaze", kwargs={"layout": layout})
+
+
+class GoalVectorObservation(gym.ObservationWrapper):
+    """A goal-conditioned Dict observation as one vector: [observation, desired - achieved goal]."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        dim = env.observation_space["observation"].shape[0] + env.observation_space["desired_goal"].shape[0]
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+
+    def observation(self, obs):
+        goal = obs["desired_goal"] - obs["achieved_goal"]
+        return np.concatenate([obs["observation"], goal]).astype(np.float32)
+
+
+class HiddenReward(gym.Wrapper):
+    """Stage 2's wall: every reward that leaves this wrapper is 0.0, whatever the env returned.
+
+    The true reward is neither returned nor stored; evaluation, which may read it for reporting,
+    runs on a separate, unwrapped environment.
+    """
+
+    def step(self, action):
+        obs, _reward, terminated, truncated, info = self.env.step(action)
+        return obs, 0.0, terminated, truncated, info
+
+
+def _import_plugin(env_id):
+    for prefix, module in _PLUGINS.items():
+        if env_id.startswith(prefix):
+            try:
+                mod = __import__(module)
+            except ImportError as err:
+                raise ValueError(f"{env_id} needs the package {module!r}: pip install "
+                                 f"{module.replace('_', '-')}") from err
+            if module == "gymnasium_robotics":
+                gym.register_envs(mod)
+
+
+def make_env(env_id, hide_reward=False):
+    """``gym.make(env_id)`` with flat float32 observations; a clear ValueError for a bad id."""
+    register_gridmaze()
+    _import_plugin(env_id)
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as err:
+        raise ValueError(f"cannot make environment {env_id!r}: {err}") from err
+    space = env.observation_space
+    if isinstance(space, spaces.Dict) and {"observation", "desired_goal", "achieved_goal"} <= set(space):
+        env = GoalVectorObservation(env)
+    elif isinstance(space, spaces.Dict) and "image" in space:
+        from minigrid.wrappers import ImgObsWrapper
+
+        env = gym.wrappers.FlattenObservation(ImgObsWrapper(env))
+    elif not isinstance(space, spaces.Box):
+        env = gym.wrappers.FlattenObservation(env)
+    if env.observation_space.dtype != np.float32:
+        env = gym.wrappers.TransformObservation(
+            env, lambda o: np.asarray(o, dtype=np.float32),
+            spaces.Box(-np.inf, np.inf, shape=env.observation_space.shape, dtype=np.float32))
+    return HiddenReward(env) if hide_reward else env
+
+
+def resolve(scenario=None, simple_env=None, complex_env=None):
+    """The (simple, complex) ids: a named scenario, or two explicit ids (which win)."""
+    if scenario is not None and scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; known: {sorted(SCENARIOS)}")
+    simple, complex_ = SCENARIOS[scenario or "gridmaze"]
+    return simple_env or simple, complex_env or complex_
+
+
+def action_spec(env):
+    """(action_dim, discrete) of an env, or a ValueError for a space no backbone can act in."""
+    space = env.action_space
+    if isinstance(space, spaces.Discrete):
+        return int(space.n), True
+    if isinstance(space, spaces.Box) and len(space.shape) == 1 and np.all(np.isfinite(space.low)) \
+            and np.all(np.isfinite(space.high)):
+        return int(space.shape[0]), False
+    raise ValueError(f"unsupported action space {space}: need Discrete or a bounded 1-D Box")
+
+
+def check_pair(simple, complex_, algo):
+    """Fail before training when the two scenarios differ in spaces or ``algo`` cannot act."""
+    if simple.observation_space.shape != complex_.observation_space.shape:
+        raise ValueError(f"observation spaces differ: {simple.observation_space.shape} in the simple "
+                         f"scenario, {complex_.observation_space.shape} in the complex one")
+    if simple.action_space != complex_.action_space:
+        raise ValueError(f"action spaces differ: {simple.action_space} vs {complex_.action_space}")
+    _, discrete = action_spec(simple)
+    if discrete and algo != "ppo":
+        raise ValueError(f"{algo} needs a continuous (Box) action space; use --algo ppo for "
+                         f"{simple.action_space}")
+
+
+def to_env_action(action, env):
+    """An agent's action in [-1, 1]^d (or a one-element index) as the env expects it."""
+    space = env.action_space
+    if isinstance(space, spaces.Discrete):
+        return int(np.asarray(action).reshape(-1)[0])
+    return space.low + (np.asarray(action, dtype=np.float64) + 1.0) * 0.5 * (space.high - space.low)

@@ -1,0 +1,401 @@
+"""Algorithm 1: stage 1 in the simple scenario (with reward), stage 2 in the complex one (without).
+
+One ``Trainer`` holds a run: the two environments, the backbone, the VAE, the replay buffer D,
+the sample set D* and the value approximator. Its loops read top to bottom:
+
+Stage 1  act (uniform at first, then pi + N(0, 0.1)), fill D and D*, update the agent from D,
+         every ``vae_every`` steps update the VAE on D* (Eq. 9). At the end: train the VAE once
+         more, encode D*, build the balls (Eq. 10-14), store per sample r and the critic's Q.
+Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Each update labels its
+         batch from the balls: r_hat(s, a) and Q_hat(s', pi'(s')) (Eq. 15-16), y = r_hat + gamma
+         Q_hat (Eq. 3), actor by Eq. 4. Every ``rebuild_every`` steps: label the new D* samples with
+         r_hat, retrain the VAE on D*, rebuild the balls with the critic's current values.
+
+Choices the paper leaves open (Config): ``value_timing`` "update" labels each batch when it is
+used (Eq. 3's pi' at update time) or "collect" once, when the transition is collected
+(Algorithm 1's order); ``refresh_values`` rebuilds the balls on all of D* with the current
+critic's values, or keeps stage 1's samples and values (only their codes are refreshed).
+"""
+
+import contextlib
+import csv
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .agents import AGENTS
+from .approximator import ValueApproximator
+from .buffers import ReplayBuffer
+from .config import Config
+from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
+from .vae import LatentEncoder
+
+LOG_FIELDS = ("time", "stage", "step", "event", "env", "return", "success", "length",
+              "critic_loss", "vae_loss", "n_segments")
+CHECKPOINT = "checkpoint.pt"
+STAGES = ("pretrain", "finetune", "done")
+
+
+def evaluate(agent, env_id, episodes, seed, discrete=False):
+    """Success rate and mean true return of the greedy policy over ``episodes`` seeded episodes.
+
+    It reads the environment's reward and success, for reporting only; nothing flows back.
+    """
+    env = make_env(env_id)
+    returns, successes, lengths = [], [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        total, done, length, success = 0.0, False, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(to_env_action(agent.act(obs), env))
+            total += float(reward)
+            length += 1
+            success = bool(info.get("success", terminated and reward > 0))
+            done = terminated or truncated
+        returns.append(total)
+        successes.append(success)
+        lengths.append(length)
+    env.close()
+    return {"success": float(np.mean(successes)), "return": float(np.mean(returns)),
+            "length": float(np.mean(lengths))}
+
+
+class RunLog:
+    """A CSV log (``log.csv``) in the run directory, or nowhere when there is none."""
+
+    def __init__(self, run_dir):
+        self.path = None if run_dir is None else Path(run_dir) / "log.csv"
+        self.start = time.perf_counter()
+        if self.path is not None and not self.path.exists():
+            with self.path.open("w", newline="") as fh:
+                csv.DictWriter(fh, LOG_FIELDS).writeheader()
+
+    def write(self, **row):
+        if self.path is None:
+            return
+        row["time"] = round(time.perf_counter() - self.start, 3)
+        with self.path.open("a", newline="") as fh:
+            csv.DictWriter(fh, LOG_FIELDS).writerow(row)
+
+
+class Trainer:
+    """A GBRL run (Algorithm 1). ``run_dir`` receives config.json, log.csv and checkpoint.pt."""
+
+    def __init__(self, config, run_dir=None, progress=False):
+        self.config = config
+        torch.set_num_threads(config.threads)
+        if config.algo not in AGENTS:
+            raise ValueError(f"unknown algorithm {config.algo!r}; known: {sorted(AGENTS)}")
+        self.simple_id, self.complex_id = resolve(config.scenario, config.simple_env, config.complex_env)
+        self.simple_env = make_env(self.simple_id)
+        self.complex_env = make_env(self.complex_id, hide_reward=True)
+        check_pair(self.simple_env, self.complex_env, config.algo)
+        obs_dim = self.simple_env.observation_space.shape[0]
+        n_actions, self.discrete = action_spec(self.simple_env)
+        stored_action_dim = 1 if self.discrete else n_actions
+        kwargs = config.agent_kwargs()
+        if self.discrete:
+            kwargs["discrete"] = True
+        self.agent = AGENTS[config.algo](obs_dim, n_actions, **kwargs)
+        self.encoder = LatentEncoder(obs_dim, n_actions, latent_dim=config.latent_dim,
+                                     hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
+                                     lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
+                                     batch_size=config.batch_size, seed=config.seed, device=config.device)
+        self._n_actions = n_actions
+        self.approximator = self._new_approximator()
+        self.replay = ReplayBuffer(obs_dim, stored_action_dim, config.buffer_size)
+        self.dstar = ReplayBuffer(obs_dim, stored_action_dim, None)
+        self.stage1_size = 0          # D*[:stage1_size] came from the simple scenario, with reward
+        self.labelled = 0             # D*[:labelled] carry a reward (true, or r_hat in stage 2)
+        self.stage, self.step, self.episodes = "pretrain", 0, 0
+        self.rng = np.random.default_rng(config.seed)
+        self.run_dir = None if run_dir is None else Path(run_dir)
+        if self.run_dir is not None:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "config.json").write_text(config.to_json())
+        self.log = RunLog(self.run_dir)
+        self.progress = progress
+        self._obs = None
+
+    # -- pieces ---------------------------------------------------------------------------
+    def _new_approximator(self):
+        c = self.config
+        return ValueApproximator(self.encoder, segmenter=c.segmenter, n_neighbors=c.n_neighbors,
+                                 scope=c.scope, min_capacity=c.min_capacity,
+                                 segmenter_params=c.segmenter_params, seed=c.seed)
+
+    def vae_actions(self, actions):
+        """Actions as the VAE sees them: one-hot for a discrete space, else as stored."""
+        if not self.discrete:
+            return actions
+        return np.eye(self._n_actions, dtype=np.float32)[np.asarray(actions).reshape(-1).astype(int)]
+
+    def _vae_data(self):
+        data = self.dstar.arrays()
+        return {"obs": data["obs"], "actions": self.vae_actions(data["actions"]), "next_obs": data["next_obs"]}
+
+    def train_vae(self):
+        parts = self.encoder.train(self._vae_data(), self.config.vae_steps)
+        self.log.write(stage=self.stage, step=self.step, event="vae", vae_loss=parts.get("total"))
+        return parts
+
+    def label(self, obs, actions):
+        """(r_hat, Q_hat) of a batch of pairs from the balls (Eq. 15)."""
+        return self.approximator.predict(obs, self.vae_actions(actions))
+
+    def label_new_samples(self):
+        """Give the D* samples collected since the last rebuild their r_hat from the current balls."""
+        data = self.dstar.arrays()
+        if self.labelled < self.dstar.size:
+            r_hat, _ = self.label(data["obs"][self.labelled:], data["actions"][self.labelled:])
+            data["rewards"][self.labelled:] = r_hat
+            self.labelled = self.dstar.size
+
+    def build_balls(self):
+        """Encode D* and (re)build the segmentation with each sample's reward and value."""
+        data = self.dstar.arrays()
+        refresh = self.config.refresh_values or self.stage == "pretrain"
+        n = self.dstar.size if refresh else self.stage1_size
+        if refresh:
+            self._values = self.agent.value(data["obs"][:n], data["actions"][:n])
+        self.approximator.fit(data["obs"][:n], self.vae_actions(data["actions"][:n]),
+                              data["rewards"][:n], self._values[:n])
+        self.log.write(stage=self.stage, step=self.step, event="rebuild",
+                       n_segments=self.approximator.n_segments)
+
+    def _reset(self, env):
+        obs, _ = env.reset(seed=self.config.seed * 100_003 + self.episodes)
+        self.episodes += 1
+        self._ep_return, self._ep_length, self._ep_success = 0.0, 0, False
+        return obs
+
+    def _episode_done(self, env_id):
+        self.log.write(stage=self.stage, step=self.step, event="episode", env=env_id,
+                       **{"return": self._ep_return}, success=self._ep_success, length=self._ep_length)
+
+    def _evaluate_now(self):
+        c = self.config
+        for env_id in (self.simple_id, self.complex_id):
+            result = evaluate(self.agent, env_id, c.eval_episodes, 10_000 + c.seed, self.discrete)
+            self.log.write(stage=self.stage, step=self.step, event="eval", env=env_id, **result)
+
+    def _env_step(self, env, env_id, action):
+        next_obs, reward, terminated, truncated, info = env.step(to_env_action(action, env))
+        self._ep_return += float(reward)
+        self._ep_length += 1
+        self._ep_success = bool(info.get("success", False))
+        return next_obs, float(reward), bool(terminated), bool(terminated or truncated)
+
+    def _periodic(self, steps):
+        c = self.config
+        if self.step % c.eval_every == 0 or self.step == steps:
+            self._evaluate_now()
+        if self.run_dir is not None and (self.step % c.checkpoint_every == 0):
+            self.save()
+
+    # -- the two stages -------------------------------------------------------------------
+    def pretrain(self):
+        """Stage 1 of Algorithm 1, up to ``pretrain_steps`` environment steps."""
+        if self.stage != "pretrain":
+            return
+        steps = self.config.pretrain_steps
+        loop = self._on_policy if self.agent.on_policy else self._off_policy
+        with self._saved_on_interrupt():
+            loop(self.simple_env, self.simple_id, steps, stage2=False, warmup=True)
+        self.train_vae()
+        self.build_balls()
+        self.stage1_size = self.labelled = self.dstar.size
+        self.stage, self.step, self._obs = "finetune", 0, None
+        self.replay.clear()                       # Algorithm 1: "Clear D."
+        if self.run_dir is not None:
+            self.save()
+
+    def finetune(self):
+        """Stage 2 of Algorithm 1, up to ``finetune_steps`` steps, never seeing a reward."""
+        if self.stage == "pretrain":
+            raise RuntimeError("stage 2 needs a finished stage 1 (pretrain first)")
+        if self.stage == "done":
+            return
+        steps = self.config.finetune_steps
+        loop = self._on_policy if self.agent.on_policy else self._off_policy
+        with self._saved_on_interrupt():
+            if self.config.finetune_reward:
+                loop(make_env(self.complex_id), self.complex_id, steps, stage2=False, warmup=False)
+            else:
+                loop(self.complex_env, self.complex_id, steps, stage2=True)
+        self.stage = "done"
+        if self.run_dir is not None:
+            self.save()
+
+    @contextlib.contextmanager
+    def _saved_on_interrupt(self):
+        """Ctrl-C inside a loop writes the checkpoint before the interrupt goes on."""
+        try:
+            yield
+        except KeyboardInterrupt:
+            if self.run_dir is not None:
+                self.save()
+            raise
+
+    def _bar(self, steps):
+        return tqdm(total=steps, initial=self.step, desc=self.stage, disable=not self.progress,
+                    leave=False, mininterval=1.0)
+
+    def _off_policy(self, env, env_id, steps, stage2, warmup=False):
+        c, agent = self.config, self.agent
+        with self._bar(steps) as bar:
+            while self.step < steps:
+                if self._obs is None:
+                    self._obs = self._reset(env)
+                obs = self._obs
+                if warmup and self.step < c.learning_starts:
+                    action = self.rng.uniform(-1.0, 1.0, size=self._n_actions).astype(np.float32)
+                else:
+                    action = agent.act(obs, explore=True)
+                next_obs, reward, terminated, done = self._env_step(env, env_id, action)
+                next_value = 0.0
+                if stage2:
+                    reward = 0.0                  # HiddenReward already returned 0.0; D holds no reward
+                    if c.value_timing == "collect":
+                        nxt = agent.act(next_obs).reshape(1, -1)
+                        reward_hat, _ = self.label(obs.reshape(1, -1), action.reshape(1, -1))
+                        _, next_q = self.label(next_obs.reshape(1, -1), nxt)
+                        reward, next_value = float(reward_hat[0]), float(next_q[0])
+                self.replay.add(obs, action, reward, next_obs, terminated, next_value)
+                self.dstar.add(obs, action, reward, next_obs, terminated)
+                self._obs = None if done else next_obs
+                if done:
+                    self._episode_done(env_id)
+                self.step += 1
+                bar.update(1)
+                if len(self.replay) >= c.batch_size and (not warmup or self.step >= c.learning_starts):
+                    info = agent.update(*self._batch(stage2))
+                    if done:
+                        self.log.write(stage=self.stage, step=self.step, event="update",
+                                       critic_loss=info["critic_loss"])
+                self._schedule(stage2)
+                self._periodic(steps)
+
+    def _batch(self, stage2):
+        c = self.config
+        batch = self.replay.sample(c.batch_size, self.rng)
+        if not stage2:
+            return batch, None
+        if c.value_timing == "collect":
+            return batch, batch["next_values"]
+        nxt = self.agent.target_actions(batch["next_obs"])
+        rewards, _ = self.label(batch["obs"], batch["actions"])
+        _, next_values = self.label(batch["next_obs"], nxt)
+        batch["rewards"] = rewards.astype(np.float32)
+        return batch, next_values
+
+    def _schedule(self, stage2):
+        c = self.config
+        if not stage2 and self.step % c.vae_every == 0 and self.stage == "pretrain":
+            self.train_vae()
+        if stage2 and self.step % c.rebuild_every == 0:
+            self.label_new_samples()
+            self.train_vae()
+            self.build_balls()
+
+    def _on_policy(self, env, env_id, steps, stage2, warmup=False):
+        agent = self.agent
+        with self._bar(steps) as bar:
+            while self.step < steps:
+                n = min(agent.rollout_steps, steps - self.step)
+                rollout = {k: [] for k in ("obs", "actions", "log_probs", "rewards", "next_obs",
+                                           "terminated", "episode_end")}
+                for _ in range(n):
+                    if self._obs is None:
+                        self._obs = self._reset(env)
+                    obs = self._obs
+                    action, log_prob = agent.sample(obs)
+                    next_obs, reward, terminated, done = self._env_step(env, env_id, action)
+                    reward = 0.0 if stage2 else reward
+                    for key, value in zip(rollout, (obs, action, log_prob, reward, next_obs,
+                                                    float(terminated), float(done))):
+                        rollout[key].append(value)
+                    self.dstar.add(obs, action, reward, next_obs, terminated)
+                    self._obs = None if done else next_obs
+                    if done:
+                        self._episode_done(env_id)
+                    self.step += 1
+                    bar.update(1)
+                    self._schedule(stage2)
+                    self._periodic(steps)
+                rollout = {k: np.asarray(v, dtype=np.float32) for k, v in rollout.items()}
+                rollout["episode_end"][-1] = 1.0   # the trace stops at the rollout's end
+                next_values = None
+                if stage2:
+                    rollout["rewards"], _ = self.label(rollout["obs"], rollout["actions"])
+                    _, next_values = self.label(rollout["next_obs"], agent.target_actions(rollout["next_obs"]))
+                info = agent.update(rollout, next_values)
+                self.log.write(stage=self.stage, step=self.step, event="update",
+                               critic_loss=info.get("critic_loss"))
+
+    # -- checkpoints ----------------------------------------------------------------------
+    def state(self):
+        return {"format": 1, "config": dataclasses.asdict(self.config), "stage": self.stage,
+                "step": self.step, "episodes": self.episodes, "stage1_size": self.stage1_size,
+                "labelled": self.labelled, "agent": self.agent.state_dict(),
+                "encoder": self.encoder.state_dict(), "replay": self.replay.state_dict(),
+                "dstar": self.dstar.state_dict(), "rng": self.rng.bit_generator.state,
+                "approximator": self.approximator.regressor,
+                "values": getattr(self, "_values", None)}
+
+    def save(self, path=None):
+        """Write the checkpoint atomically (a temporary file, then a rename)."""
+        path = Path(path) if path is not None else self.run_dir / CHECKPOINT
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path, run_dir=None, progress=False, overrides=None):
+        """A Trainer restored from a checkpoint; ``overrides`` may change budgets, not the setup."""
+        state = read_checkpoint(path)
+        values = dict(state["config"])
+        for key, value in (overrides or {}).items():
+            if key not in BUDGET_KEYS and values.get(key) != value:
+                raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
+                                 f"not {value!r}; start a new run directory to change it")
+            values[key] = value
+        trainer = cls(Config.from_dict(values), run_dir=run_dir, progress=progress)
+        try:
+            trainer.agent.load_state_dict(state["agent"])
+            trainer.encoder.load_state_dict(state["encoder"])
+            trainer.replay.load_state_dict(state["replay"])
+            trainer.dstar.load_state_dict(state["dstar"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
+        trainer.stage, trainer.step, trainer.episodes = state["stage"], state["step"], state["episodes"]
+        trainer.stage1_size, trainer.labelled = state["stage1_size"], state["labelled"]
+        trainer.rng.bit_generator.state = state["rng"]
+        trainer.approximator.regressor = state["approximator"]
+        if state["values"] is not None:
+            trainer._values = state["values"]
+        return trainer
+
+
+BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
+               "checkpoint_every", "device", "threads"}
+
+
+def read_checkpoint(path):
+    """The checkpoint's content, or a ValueError that says why it cannot be used."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no checkpoint at {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch raises several types for a damaged file
+        raise ValueError(f"checkpoint {path} is corrupt or not a GBRL checkpoint: {err}") from err
+    if not isinstance(state, dict) or state.get("format") != 1 or state.get("stage") not in STAGES:
+        raise ValueError(f"checkpoint {path} is not a GBRL checkpoint (format 1)")
+    return state

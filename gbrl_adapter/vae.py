@@ -1,0 +1,121 @@
+"""The environmental-influence-aware VAE (Eq. 5-9, Table 4), after HyAR's conditional VAE.
+
+Encoder q(z | s, a): (s, a) -> 256 -> 256 -> mean and log-std of z. Decoder p(s_hat, a_hat | z, s):
+a state embedding and a latent embedding joined by an element-wise product (Table 4's note),
+then 256 -> 256 -> the reconstructed action and state. The cascaded head h (Eq. 7) sits after the
+decoder's hidden layer and predicts delta = s' - s. ``dynamics=False`` drops the head and L_dy:
+the paper's "vanilla VAE" of Table 2.
+"""
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .agents.base import as_tensor
+
+LOG_STD_RANGE = (-4.0, 15.0)
+
+
+class InfluenceVAE(nn.Module):
+    def __init__(self, obs_dim, action_dim, latent_dim=5, hidden=256, dynamics=True):
+        super().__init__()
+        self.obs_dim, self.action_dim, self.latent_dim = obs_dim, action_dim, latent_dim
+        self.dynamics = dynamics
+        self.encoder = nn.Sequential(nn.Linear(obs_dim + action_dim, hidden), nn.ReLU(),
+                                     nn.Linear(hidden, hidden), nn.ReLU())
+        self.mean = nn.Linear(hidden, latent_dim)
+        self.log_std = nn.Linear(hidden, latent_dim)
+        self.latent_embed = nn.Sequential(nn.Linear(latent_dim, hidden), nn.ReLU())
+        self.state_embed = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU())
+        self.decoder = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU())
+        self.action_out = nn.Linear(hidden, action_dim)
+        self.state_out = nn.Linear(hidden, obs_dim)
+        if dynamics:
+            self.delta_head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(),
+                                            nn.Linear(hidden, obs_dim))
+
+    def encode(self, obs, actions):
+        """The mean and log-std of q(z | s, a) (Eq. 5)."""
+        h = self.encoder(torch.cat([obs, actions], dim=1))
+        return self.mean(h), self.log_std(h).clamp(*LOG_STD_RANGE)
+
+    def decode(self, z, obs):
+        """(a_hat, s_hat, delta_hat) from z and s (Eq. 5, 7); delta_hat is None without the head."""
+        h = self.decoder(self.latent_embed(z) * self.state_embed(obs))
+        delta = self.delta_head(h) if self.dynamics else None
+        return self.action_out(h), self.state_out(h), delta
+
+    def loss(self, obs, actions, next_obs, kl_weight=0.5, beta=5.0, generator=None):
+        """Eq. 9: L_VAE (Eq. 6, KL weighted by ``kl_weight``) + beta L_dy (Eq. 8), as mean squares."""
+        mean, log_std = self.encode(obs, actions)
+        std = log_std.exp()
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device)
+        a_hat, s_hat, delta_hat = self.decode(mean + std * noise, obs)
+        kl = -0.5 * (1.0 + 2.0 * log_std - mean.pow(2) - std.pow(2)).sum(1).mean()
+        parts = {"recon_state": F.mse_loss(s_hat, obs), "recon_action": F.mse_loss(a_hat, actions),
+                 "kl": kl}
+        total = parts["recon_state"] + parts["recon_action"] + kl_weight * kl
+        if self.dynamics:
+            parts["dynamics"] = F.mse_loss(delta_hat, next_obs - obs)
+            total = total + beta * parts["dynamics"]
+        parts["total"] = total
+        return parts
+
+
+class LatentEncoder:
+    """An InfluenceVAE with its optimiser: trained on D*, it maps (s, a) batches to z (the mean)."""
+
+    def __init__(self, obs_dim, action_dim, *, latent_dim=5, hidden=256, dynamics=True, lr=1e-4,
+                 kl_weight=0.5, beta=5.0, batch_size=128, seed=0, device="cpu"):
+        self.device = torch.device(device)
+        torch.manual_seed(seed)
+        self.model = InfluenceVAE(obs_dim, action_dim, latent_dim, hidden, dynamics).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=lr)
+        self.kl_weight, self.beta, self.batch_size = kl_weight, beta, batch_size
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+
+    def train(self, data, steps):
+        """``steps`` minibatch steps of Eq. 9 on ``data`` (arrays obs, actions, next_obs)."""
+        n = len(data["obs"])
+        parts = {}
+        self.model.train()
+        for _ in range(steps):
+            idx = self.rng.integers(0, n, size=min(self.batch_size, n))
+            obs, actions = as_tensor(data["obs"][idx], self.device), as_tensor(data["actions"][idx], self.device)
+            next_obs = as_tensor(data["next_obs"][idx], self.device)
+            parts = self.model.loss(obs, actions, next_obs, self.kl_weight, self.beta, self.generator)
+            self.optimizer.zero_grad()
+            parts["total"].backward()
+            self.optimizer.step()
+        return {name: value.item() for name, value in parts.items()}
+
+    @torch.no_grad()
+    def encode(self, obs, actions, chunk=65536):
+        """z = the mean of q(z | s, a) for each row, float64 (the balls' input)."""
+        self.model.eval()
+        out = []
+        for start in range(0, len(obs), chunk):
+            o = as_tensor(obs[start:start + chunk], self.device)
+            a = as_tensor(actions[start:start + chunk], self.device)
+            out.append(self.model.encode(o, a)[0].cpu().numpy())
+        return np.concatenate(out).astype(np.float64) if out else np.zeros((0, self.model.latent_dim))
+
+    @torch.no_grad()
+    def predict_delta(self, obs, actions):
+        """delta_hat = h(p(z, s)) at z = the mean code (Eq. 7)."""
+        if not self.model.dynamics:
+            raise ValueError("a vanilla VAE (dynamics=False) has no dynamics head")
+        o, a = as_tensor(obs, self.device), as_tensor(actions, self.device)
+        return self.model.decode(self.model.encode(o, a)[0], o)[2].cpu().numpy()
+
+    def state_dict(self):
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state):
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.rng.bit_generator.state = state["rng"]
