@@ -40,6 +40,7 @@ class Config:
     kl_weight: float = 0.5
     beta: float = 5.0
     vanilla_vae: bool = False
+    scale_delta: bool = True      # L_dy on delta / std(delta): beta then weighs it unit-free
     vae_every: int = 1_000
     vae_steps: int = 200
     # granular balls and value approximation (Table 6, Eq. 15-16)

@@ -2,13 +2,16 @@
 
 A point moves in a grid of unit cells (``#`` wall, ``.`` free, ``S`` start, ``G`` goal). The
 action in [-1, 1]^2 moves it by at most ``max_step`` per axis; a move that would enter a wall
-is dropped on that axis. The observation is the same in every layout, which is what lets a
-policy trained in the small maze act in the large one (the paper's "same task logic"):
+is dropped on that axis. The observation is local and bounded, the same in every layout, which
+is what lets a policy trained in the small maze act in the large one (the paper's "same task
+logic"): 7 numbers,
 
-    [goal_dx, goal_dy] / 5, then the free distance to the nearest wall east, west, south and
-    north, clipped to 2 cells and divided by 2.
+    the unit vector towards the goal (2), the distance to the goal clipped to 2 cells and
+    divided by 2, then the free distance to the nearest wall east, west, south and north,
+    clipped to 2 cells and divided by 2.
 
-Reward: the progress made towards the goal (Euclidean, in cells), minus 0.01 a step, plus 1 on
+An episode starts in a free cell drawn uniformly (``random_start=True``, the default) or in the
+``S`` cell, with a uniform jitter of 0.2 cell. Reward: the progress made towards the goal (Euclidean, in cells), minus 0.01 a step, plus 1 on
 reaching the goal (within 0.5 cell), which ends the episode. ``info["success"]`` says whether
 the goal was reached. Thousands of steps a second on one core.
 """
@@ -38,7 +41,6 @@ LAYOUTS = {
     ),
 }
 MAX_EPISODE_STEPS = {"small": 50, "large": 150}
-GOAL_SCALE = 5.0
 SENSOR_RANGE = 2.0
 STEP_COST = 0.01
 GOAL_BONUS = 1.0
@@ -81,7 +83,8 @@ class GridMaze(gym.Env):
 
     metadata = {"render_modes": ["ansi"]}  # noqa: RUF012 (gymnasium convention)
 
-    def __init__(self, layout="small", max_step=0.3, max_episode_steps=None, render_mode=None):
+    def __init__(self, layout="small", max_step=0.3, max_episode_steps=None, random_start=True,
+                 render_mode=None):
         if isinstance(layout, str):
             if layout not in LAYOUTS:
                 raise ValueError(f"unknown GridMaze layout {layout!r}; known: {sorted(LAYOUTS)}")
@@ -94,9 +97,13 @@ class GridMaze(gym.Env):
         self.layout = tuple(layout)
         self.walls, self.start, self.goal = _parse(self.layout)
         self.runs = _free_runs(self.walls)
+        self.random_start = bool(random_start)
+        goal_cell = (int(self.goal[1]), int(self.goal[0]))
+        self.start_cells = np.array([(c + 0.5, r + 0.5) for r, c in zip(*np.nonzero(~self.walls))
+                                     if (r, c) != goal_cell])
         self.max_step = float(max_step)
         self.render_mode = render_mode
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.pos = self.start.copy()
         self.steps = 0
@@ -107,14 +114,20 @@ class GridMaze(gym.Env):
         fx, fy = x - c, y - r
         east, west, south, north = self.runs[r, c]
         sensors = np.array([east + 1.0 - fx, west + fx, south + 1.0 - fy, north + fy])
-        obs = np.empty(6, dtype=np.float32)
-        obs[:2] = (self.goal - self.pos) / GOAL_SCALE
-        obs[2:] = np.minimum(sensors, SENSOR_RANGE) / SENSOR_RANGE
+        to_goal = self.goal - self.pos
+        distance = float(np.hypot(*to_goal))
+        obs = np.empty(7, dtype=np.float32)
+        obs[:2] = to_goal / distance if distance > 0.0 else 0.0
+        obs[2] = min(distance, SENSOR_RANGE) / SENSOR_RANGE
+        obs[3:] = np.minimum(sensors, SENSOR_RANGE) / SENSOR_RANGE
         return obs
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self.pos = self.start + self.np_random.uniform(-0.2, 0.2, size=2)
+        start = self.start
+        if self.random_start:
+            start = self.start_cells[self.np_random.integers(len(self.start_cells))]
+        self.pos = start + self.np_random.uniform(-0.2, 0.2, size=2)
         self.steps = 0
         return self._observe(), {"success": False}
 

@@ -105,6 +105,7 @@ class Trainer:
         self.encoder = LatentEncoder(obs_dim, n_actions, latent_dim=config.latent_dim,
                                      hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
                                      lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
+                                     scale_delta=config.scale_delta,
                                      batch_size=config.batch_size, seed=config.seed, device=config.device)
         self._n_actions = n_actions
         self.approximator = self._new_approximator()
@@ -362,6 +363,7 @@ class Trainer:
         state = read_checkpoint(path)
         values = dict(state["config"])
         for key, value in (overrides or {}).items():
+            value = tuple(value) if isinstance(value, list) else value
             if key not in BUDGET_KEYS and values.get(key) != value:
                 raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
                                  f"not {value!r}; start a new run directory to change it")

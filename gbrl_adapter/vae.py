@@ -46,8 +46,10 @@ class InfluenceVAE(nn.Module):
         delta = self.delta_head(h) if self.dynamics else None
         return self.action_out(h), self.state_out(h), delta
 
-    def loss(self, obs, actions, next_obs, kl_weight=0.5, beta=5.0, generator=None):
-        """Eq. 9: L_VAE (Eq. 6, KL weighted by ``kl_weight``) + beta L_dy (Eq. 8), as mean squares."""
+    def loss(self, obs, actions, next_obs, kl_weight=0.5, beta=5.0, generator=None, delta_scale=None):
+        """Eq. 9: L_VAE (Eq. 6, KL weighted by ``kl_weight``) + beta L_dy (Eq. 8), as mean squares.
+
+        With ``delta_scale`` the head predicts delta / delta_scale (per dimension)."""
         mean, log_std = self.encode(obs, actions)
         std = log_std.exp()
         noise = torch.randn(mean.shape, generator=generator, device=mean.device)
@@ -57,7 +59,8 @@ class InfluenceVAE(nn.Module):
                  "kl": kl}
         total = parts["recon_state"] + parts["recon_action"] + kl_weight * kl
         if self.dynamics:
-            parts["dynamics"] = F.mse_loss(delta_hat, next_obs - obs)
+            delta = next_obs - obs
+            parts["dynamics"] = F.mse_loss(delta_hat, delta if delta_scale is None else delta / delta_scale)
             total = total + beta * parts["dynamics"]
         parts["total"] = total
         return parts
@@ -67,12 +70,14 @@ class LatentEncoder:
     """An InfluenceVAE with its optimiser: trained on D*, it maps (s, a) batches to z (the mean)."""
 
     def __init__(self, obs_dim, action_dim, *, latent_dim=5, hidden=256, dynamics=True, lr=1e-4,
-                 kl_weight=0.5, beta=5.0, batch_size=128, seed=0, device="cpu"):
+                 kl_weight=0.5, beta=5.0, scale_delta=True, batch_size=128, seed=0, device="cpu"):
         self.device = torch.device(device)
         torch.manual_seed(seed)
         self.model = InfluenceVAE(obs_dim, action_dim, latent_dim, hidden, dynamics).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=lr)
         self.kl_weight, self.beta, self.batch_size = kl_weight, beta, batch_size
+        self.scale_delta = scale_delta
+        self.delta_scale = None
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.rng = np.random.default_rng(seed)
 
@@ -80,12 +85,16 @@ class LatentEncoder:
         """``steps`` minibatch steps of Eq. 9 on ``data`` (arrays obs, actions, next_obs)."""
         n = len(data["obs"])
         parts = {}
+        if self.scale_delta:
+            std = np.std(data["next_obs"] - data["obs"], axis=0)
+            self.delta_scale = as_tensor(np.where(std > 1e-8, std, 1.0), self.device)
         self.model.train()
         for _ in range(steps):
             idx = self.rng.integers(0, n, size=min(self.batch_size, n))
             obs, actions = as_tensor(data["obs"][idx], self.device), as_tensor(data["actions"][idx], self.device)
             next_obs = as_tensor(data["next_obs"][idx], self.device)
-            parts = self.model.loss(obs, actions, next_obs, self.kl_weight, self.beta, self.generator)
+            parts = self.model.loss(obs, actions, next_obs, self.kl_weight, self.beta, self.generator,
+                                    self.delta_scale)
             self.optimizer.zero_grad()
             parts["total"].backward()
             self.optimizer.step()
@@ -108,14 +117,17 @@ class LatentEncoder:
         if not self.model.dynamics:
             raise ValueError("a vanilla VAE (dynamics=False) has no dynamics head")
         o, a = as_tensor(obs, self.device), as_tensor(actions, self.device)
-        return self.model.decode(self.model.encode(o, a)[0], o)[2].cpu().numpy()
+        delta = self.model.decode(self.model.encode(o, a)[0], o)[2]
+        return (delta if self.delta_scale is None else delta * self.delta_scale).cpu().numpy()
 
     def state_dict(self):
         return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "delta_scale": self.delta_scale,
                 "generator": self.generator.get_state(), "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state):
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
+        self.delta_scale = state["delta_scale"]
         self.generator.set_state(state["generator"])
         self.rng.bit_generator.state = state["rng"]

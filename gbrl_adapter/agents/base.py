@@ -26,7 +26,8 @@ class Agent:
 
     ``act(obs, explore)`` gives one action in [-1, 1]^d (or an int for a discrete space);
     ``value(obs, actions)`` the critic's Q(s, a) (V(s) for PPO, which ignores ``actions``) for a
-    batch; ``state_dict``/``load_state_dict`` cover networks, optimisers and the noise RNG.
+    batch; ``state_dict``/``load_state_dict`` cover networks, optimisers and the random generators, so
+    that a loaded agent continues exactly as the saved one would have.
     """
 
     on_policy = False
@@ -34,8 +35,9 @@ class Agent:
     def __init__(self, obs_dim, action_dim, discrete, seed, device):
         self.obs_dim, self.action_dim, self.discrete = int(obs_dim), int(action_dim), bool(discrete)
         self.device = torch.device(device)
-        torch.manual_seed(seed)
-        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)                     # the initial weights
+        self.rng = np.random.default_rng(seed)      # minibatches and Gaussian action noise
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)  # noise in torch
 
     def modules(self):
         """Name -> nn.Module or optimiser, everything ``state_dict`` saves."""
@@ -43,7 +45,7 @@ class Agent:
 
     def state_dict(self):
         return {"modules": {name: m.state_dict() for name, m in self.modules().items()},
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, "generator": self.generator.get_state()}
 
     def load_state_dict(self, state):
         modules = self.modules()
@@ -52,3 +54,4 @@ class Agent:
         for name, module in modules.items():
             module.load_state_dict(state["modules"][name])
         self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])

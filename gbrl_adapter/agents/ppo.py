@@ -34,18 +34,10 @@ class PPO(Agent):
         actor_params = list(self.actor.parameters()) + ([] if discrete else [self.log_std])
         self.actor_opt = torch.optim.Adam(actor_params, lr=actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
 
     def modules(self):
         return {"actor": self.actor, "critic": self.critic, "actor_opt": self.actor_opt,
                 "critic_opt": self.critic_opt, "log_std": _ParameterModule(self.log_std)}
-
-    def state_dict(self):
-        return {**super().state_dict(), "generator": self.generator.get_state()}
-
-    def load_state_dict(self, state):
-        super().load_state_dict(state)
-        self.generator.set_state(state["generator"])
 
     def _distribution(self, obs):
         out = self.actor(obs)

@@ -37,9 +37,9 @@ class TD3(DDPG):
 
     @torch.no_grad()
     def bootstrap(self, next_obs):
-        # The smoothing noise comes from torch's generator, seeded in Agent.__init__.
         action = self.actor_target(next_obs)
-        noise = (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+        noise = torch.randn(action.shape, generator=self.generator, device=self.device)
+        noise = (noise * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
         action = (action + noise).clamp(-1.0, 1.0)
         q1, q2 = self.critic_target(torch.cat([next_obs, action], 1))
         return torch.min(q1, q2).squeeze(1)

@@ -1,0 +1,85 @@
+"""The value approximator equals a brute-force evaluation of Eq. 15-16 on a small D*."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+import reference
+from sklearn.cluster import KMeans
+
+from gbrl_adapter.approximator import ValueApproximator
+from gbrl_adapter.vae import LatentEncoder
+
+
+def small_dstar(n, seed):
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(n, 4)).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(n, 2)).astype(np.float32)
+    return obs, actions, rng.normal(size=n), rng.normal(size=n)
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    return LatentEncoder(4, 2, latent_dim=3, hidden=32, seed=0)
+
+
+def brute_force_gb(approx, Z, Zq, rewards, values, k, scope):
+    balls = approx.regressor.clusterer_.balls_
+    ball_of_row = np.repeat(np.arange(balls.n_balls), balls.sizes)[np.argsort(balls.order)]
+    cluster_of_row = balls.ball_labels[ball_of_row]
+    qball = reference.assign(Zq, balls.centers, balls.radii)           # Eq. 16
+    dist, idx = reference.kneighbors(Zq, Z, ball_of_row, cluster_of_row, qball,
+                                     balls.ball_labels[qball], k, scope)
+    w = reference.weights(dist)                                          # Eq. 1
+    return (w * rewards[idx]).sum(1), (w * values[idx]).sum(1)           # Eq. 15
+
+
+@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+@pytest.mark.parametrize("k", [1, 5])
+def test_gb_approximation_equals_brute_force(encoder, scope, k):
+    obs, actions, rewards, values = small_dstar(300, 0)
+    q_obs, q_actions, _, _ = small_dstar(60, 1)
+    approx = ValueApproximator(encoder, n_neighbors=k, scope=scope, min_capacity=10)
+    approx.fit(obs, actions, rewards, values)
+    r_hat, q_hat = approx.predict(q_obs, q_actions)
+    Z, Zq = encoder.encode(obs, actions), encoder.encode(q_obs, q_actions)
+    r_ref, q_ref = brute_force_gb(approx, Z, Zq, rewards, values, k, scope)
+    np.testing.assert_allclose(r_hat, r_ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(q_hat, q_ref, rtol=1e-10, atol=1e-12)
+    assert approx.n_segments == approx.regressor.clusterer_.balls_.n_balls > 1
+
+
+def test_kmeans_segmenter_equals_brute_force(encoder):
+    obs, actions, rewards, values = small_dstar(300, 2)
+    q_obs, q_actions, _, _ = small_dstar(40, 3)
+    approx = ValueApproximator(encoder, segmenter="kmeans", n_neighbors=4,
+                               segmenter_params={"n_clusters": 6}, seed=0)
+    approx.fit(obs, actions, rewards, values)
+    r_hat, q_hat = approx.predict(q_obs, q_actions)
+    Z, Zq = encoder.encode(obs, actions), encoder.encode(q_obs, q_actions)
+    km = KMeans(n_clusters=6, n_init=1, random_state=0).fit(Z)
+    labels, qlabels = km.labels_, km.predict(Zq)
+    dist, idx = reference.kneighbors(Zq, Z, labels, labels, qlabels, qlabels, 4, "ball")
+    w = reference.weights(dist)
+    np.testing.assert_allclose(r_hat, (w * rewards[idx]).sum(1), rtol=1e-10)
+    np.testing.assert_allclose(q_hat, (w * values[idx]).sum(1), rtol=1e-10)
+
+
+def test_dbscan_noise_queries_use_the_whole_space(encoder):
+    obs, actions, rewards, values = small_dstar(200, 4)
+    approx = ValueApproximator(encoder, segmenter="dbscan", n_neighbors=3,
+                               segmenter_params={"eps": 1e-9, "min_samples": 2})
+    approx.fit(obs, actions, rewards, values)        # eps ~ 0: every sample is noise
+    q_obs, q_actions, _, _ = small_dstar(20, 5)
+    r_hat, _ = approx.predict(q_obs, q_actions)
+    Z, Zq = encoder.encode(obs, actions), encoder.encode(q_obs, q_actions)
+    zeros = np.zeros(len(Z), dtype=int)
+    dist, idx = reference.kneighbors(Zq, Z, zeros, zeros, np.zeros(20, int), np.zeros(20, int), 3, "global")
+    np.testing.assert_allclose(r_hat, (reference.weights(dist) * rewards[idx]).sum(1), rtol=1e-10)
+
+
+def test_unfitted_and_unknown_segmenter_are_named(encoder):
+    with pytest.raises(ValueError, match="unknown segmenter"):
+        ValueApproximator(encoder, segmenter="spectral")
+    with pytest.raises(RuntimeError, match="not been fitted"):
+        ValueApproximator(encoder).predict(*small_dstar(3, 0)[:2])

@@ -1,0 +1,167 @@
+"""Algorithm 1's loops: the reward-free guarantee, determinism, checkpoints, clear errors."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+from gbrl_adapter import Config, Trainer
+from gbrl_adapter.gridmaze import GridMaze
+from gbrl_adapter.training import CHECKPOINT
+
+TINY = dict(hidden=(32, 32), vae_hidden=32, pretrain_steps=600, finetune_steps=400,
+            learning_starts=200, batch_size=32, vae_every=300, vae_steps=20, rebuild_every=200,
+            eval_every=10**9, eval_episodes=2, checkpoint_every=10**9)
+
+
+def tiny(**overrides):
+    return Config(**{**TINY, **overrides})
+
+
+@pytest.fixture(scope="module", params=["td3", "ppo"])
+def stage1(request, tmp_path_factory):
+    """A finished stage 1 checkpoint on GridMaze."""
+    extra = {"rollout_steps": 200} if request.param == "ppo" else {}
+    run_dir = tmp_path_factory.mktemp(f"stage1-{request.param}")
+    trainer = Trainer(tiny(algo=request.param, **extra), run_dir=run_dir)
+    trainer.pretrain()
+    return run_dir / CHECKPOINT
+
+
+def parameters(trainer):
+    tensors = [p.detach().clone() for m in trainer.agent.modules().values()
+               if isinstance(m, torch.nn.Module) for p in m.parameters()]
+    return tensors + [p.detach().clone() for p in trainer.encoder.model.parameters()]
+
+
+def assert_same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert torch.equal(x, y)
+
+
+def poisoned_step(original):
+    rng = np.random.default_rng(12345)
+
+    def step(self, action):
+        obs, _reward, terminated, truncated, info = original(self, action)
+        return obs, float(rng.normal(0.0, 1e3)), terminated, truncated, info
+
+    return step
+
+
+def finetune_from(checkpoint, **overrides):
+    trainer = Trainer.load(checkpoint, overrides=overrides)
+    trainer.finetune()
+    return trainer
+
+
+def test_stage2_never_sees_the_reward(stage1, monkeypatch):
+    clean = finetune_from(stage1)
+    monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
+    poisoned = finetune_from(stage1)
+    assert_same(parameters(clean), parameters(poisoned))
+    probe = clean.dstar.arrays()
+    np.testing.assert_array_equal(clean.label(probe["obs"][:50], probe["actions"][:50]),
+                                  poisoned.label(probe["obs"][:50], probe["actions"][:50]))
+
+
+def test_the_poison_would_show_in_a_learner_that_reads_the_reward(stage1, monkeypatch):
+    """The check above can fail: fine-tuning with the true reward does change with the poison."""
+    clean = Trainer.load(stage1)
+    clean.config.finetune_reward = True
+    clean.finetune()
+    monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
+    poisoned = Trainer.load(stage1)
+    poisoned.config.finetune_reward = True
+    poisoned.finetune()
+    changed = [not torch.equal(x, y) for x, y in zip(parameters(clean), parameters(poisoned))]
+    assert any(changed)
+
+
+def test_same_seed_same_parameters():
+    a, b = Trainer(tiny(seed=4)), Trainer(tiny(seed=4))
+    a.pretrain()
+    b.pretrain()
+    assert_same(parameters(a), parameters(b))
+    c = Trainer(tiny(seed=5))
+    c.pretrain()
+    assert not all(torch.equal(x, y) for x, y in zip(parameters(a), parameters(c)))
+
+
+def test_loading_at_the_stage_boundary_continues_exactly(stage1, tmp_path):
+    direct = finetune_from(stage1)
+    again = finetune_from(stage1)
+    assert_same(parameters(direct), parameters(again))
+    assert direct.stage == "done" and direct.step == TINY["finetune_steps"]
+
+
+def test_resume_mid_stage_finishes_the_budget(stage1, tmp_path):
+    trainer = Trainer.load(stage1, run_dir=tmp_path, overrides={"finetune_steps": 150})
+    trainer.finetune()
+    trainer.stage = "finetune"                   # as if interrupted at step 150 of 400
+    trainer.save()
+    resumed = Trainer.load(tmp_path / CHECKPOINT, overrides={"finetune_steps": 400})
+    assert resumed.step == 150
+    resumed.finetune()
+    assert resumed.step == 400 and resumed.stage == "done"
+
+
+def test_interrupt_writes_a_usable_checkpoint(tmp_path, monkeypatch):
+    trainer = Trainer(tiny(), run_dir=tmp_path)
+    calls = {"n": 0}
+    original = GridMaze.step
+
+    def interrupting(self, action):
+        calls["n"] += 1
+        if calls["n"] == 250:
+            raise KeyboardInterrupt
+        return original(self, action)
+
+    monkeypatch.setattr(GridMaze, "step", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        trainer.pretrain()
+    resumed = Trainer.load(tmp_path / CHECKPOINT)
+    assert resumed.stage == "pretrain" and resumed.step == 249
+    monkeypatch.setattr(GridMaze, "step", original)
+    resumed.pretrain()
+    assert resumed.stage == "finetune"
+
+
+def test_corrupt_and_mismatched_checkpoints_are_refused(stage1, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt"):
+        Trainer.load(bad)
+    torch.save({"weights": 1}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a GBRL checkpoint"):
+        Trainer.load(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="made with algo"):
+        Trainer.load(stage1, overrides={"algo": "ddpg"})
+    with pytest.raises(ValueError, match="no checkpoint"):
+        Trainer.load(tmp_path / "missing.pt")
+
+
+def test_stage2_before_stage1_is_refused():
+    with pytest.raises(RuntimeError, match="pretrain first"):
+        Trainer(tiny()).finetune()
+
+
+@pytest.mark.parametrize("config, message", [
+    (dict(simple_env="NoSuchEnv-v0"), "cannot make environment"),
+    (dict(complex_env="Pendulum-v1"), "observation spaces differ"),
+    (dict(simple_env="CartPole-v1", complex_env="CartPole-v1", algo="td3"), "needs a continuous"),
+    (dict(algo="sac"), "unknown algorithm"),
+    (dict(scenario="chess"), "unknown scenario"),
+])
+def test_bad_setups_fail_before_training(config, message, tmp_path):
+    with pytest.raises(ValueError, match=message):
+        Trainer(tiny(**config), run_dir=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_ppo_runs_both_stages_on_a_discrete_space():
+    trainer = Trainer(tiny(algo="ppo", simple_env="CartPole-v1", complex_env="CartPole-v1",
+                           rollout_steps=200))
+    trainer.pretrain()
+    trainer.finetune()
+    assert trainer.stage == "done" and trainer.approximator.n_segments > 1
