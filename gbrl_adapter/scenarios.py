@@ -1,7 +1,8 @@
 """Named pairs of a simple and a complex scenario with the same task logic, and the reward wall.
 
 ``gridmaze``  GridMaze-Small-v0 -> GridMaze-Large-v0 (built in, the default).
-``pointmaze`` PointMaze_Medium-v3 -> PointMaze_Large-v3 (gymnasium-robotics, dense reward).
+``pointmaze`` PointMaze_Medium-v3 -> PointMaze_Large-v3 (gymnasium-robotics, D4RL maze2d's
+              successor; sparse reward, the *Dense-v3 ids give the dense one).
 ``doorkey``   MiniGrid-DoorKey-5x5-v0 -> MiniGrid-DoorKey-8x8-v0 (minigrid, PPO only).
 Any two gymnasium ids with matching spaces work as well. Observations reach the agents as flat
 float32 vectors; ``HiddenReward`` keeps the complex scenario's reward away from stage 2.
@@ -71,9 +72,10 @@ def make_env(env_id, hide_reward=False):
     except gym.error.Error as err:
         raise ValueError(f"cannot make environment {env_id!r}: {err}") from err
     space = env.observation_space
-    if isinstance(space, spaces.Dict) and {"observation", "desired_goal", "achieved_goal"} <= set(space):
+    keys = set(space.spaces) if isinstance(space, spaces.Dict) else set()
+    if {"observation", "desired_goal", "achieved_goal"} <= keys:
         env = GoalVectorObservation(env)
-    elif isinstance(space, spaces.Dict) and "image" in space:
+    elif "image" in keys:                         # MiniGrid: the agent's 7 x 7 x 3 view
         from minigrid.wrappers import ImgObsWrapper
 
         env = gym.wrappers.FlattenObservation(ImgObsWrapper(env))

@@ -44,6 +44,8 @@ STAGES = ("pretrain", "finetune", "done")
 def evaluate(agent, env_id, episodes, seed, discrete=False):
     """Success rate and mean true return of the greedy policy over ``episodes`` seeded episodes.
 
+    An episode succeeds when ``info["success"]`` is ever true (PointMaze may go on after the goal),
+    or, for envs without it (MiniGrid), when it terminates with a positive reward.
     It reads the environment's reward and success, for reporting only; nothing flows back.
     """
     env = make_env(env_id)
@@ -55,7 +57,7 @@ def evaluate(agent, env_id, episodes, seed, discrete=False):
             obs, reward, terminated, truncated, info = env.step(to_env_action(agent.act(obs), env))
             total += float(reward)
             length += 1
-            success = bool(info.get("success", terminated and reward > 0))
+            success = success or bool(info.get("success", terminated and reward > 0))
             done = terminated or truncated
         returns.append(total)
         successes.append(success)
@@ -189,7 +191,7 @@ class Trainer:
         next_obs, reward, terminated, truncated, info = env.step(to_env_action(action, env))
         self._ep_return += float(reward)
         self._ep_length += 1
-        self._ep_success = bool(info.get("success", False))
+        self._ep_success = self._ep_success or bool(info.get("success", terminated and reward > 0))
         return next_obs, float(reward), bool(terminated), bool(terminated or truncated)
 
     def _periodic(self, steps):

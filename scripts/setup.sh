@@ -3,7 +3,8 @@
 #   bash scripts/setup.sh            # the library alone
 #   bash scripts/setup.sh demo       # + matplotlib, for examples/demo.py
 #   bash scripts/setup.sh dev        # + the test tools
-#   bash scripts/setup.sh dev,rl     # + torch (the CPU build, pinned first) and gymnasium
+#   bash scripts/setup.sh rl         # + torch (the CPU build, pinned first) and gymnasium: gbrl
+#   bash scripts/setup.sh dev,rl,envs  # + PointMaze (gymnasium-robotics) and MiniGrid, as CI does
 set -euo pipefail
 cd "$(dirname "$0")/.."
 extras="${1:-}"

@@ -1,0 +1,38 @@
+"""The named scenario pairs: spaces match, the reward wall holds, and both stages run briefly."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+from gbrl_adapter import Config, Trainer  # noqa: E402
+from gbrl_adapter.scenarios import SCENARIOS, HiddenReward, check_pair, make_env  # noqa: E402
+
+PLUGIN = {"gridmaze": "gymnasium", "pointmaze": "gymnasium_robotics", "doorkey": "minigrid"}
+ALGO = {"gridmaze": "td3", "pointmaze": "td3", "doorkey": "ppo"}
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_pair_has_matching_flat_spaces_and_hides_the_complex_reward(scenario):
+    pytest.importorskip(PLUGIN[scenario])
+    simple_id, complex_id = SCENARIOS[scenario]
+    simple, complex_ = make_env(simple_id), make_env(complex_id, hide_reward=True)
+    check_pair(simple, complex_, ALGO[scenario])
+    assert isinstance(complex_, HiddenReward)
+    obs, _ = complex_.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.ndim == 1
+    complex_.action_space.seed(0)
+    rewards = [complex_.step(complex_.action_space.sample())[1] for _ in range(20)]
+    assert rewards == [0.0] * 20
+
+
+@pytest.mark.parametrize("scenario", ["pointmaze", "doorkey"])
+def test_both_stages_run_on_a_tiny_budget(scenario):
+    pytest.importorskip(PLUGIN[scenario])
+    config = Config(scenario=scenario, algo=ALGO[scenario], hidden=(32, 32), vae_hidden=32,
+                    pretrain_steps=300, finetune_steps=200, learning_starts=100, batch_size=32,
+                    rollout_steps=100, vae_every=150, vae_steps=5, rebuild_every=100,
+                    eval_every=10**9, eval_episodes=1, checkpoint_every=10**9)
+    trainer = Trainer(config)
+    trainer.pretrain()
+    trainer.finetune()
+    assert trainer.stage == "done" and trainer.dstar.size == 500
