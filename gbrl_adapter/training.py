@@ -68,14 +68,23 @@ def evaluate(agent, env_id, episodes, seed, discrete=False):
 
 
 class RunLog:
-    """A CSV log (``log.csv``) in the run directory, or nowhere when there is none."""
+    """A CSV log (``log.csv``) in the run directory, or nowhere when there is none; TensorBoard
+    event files beside it (``tb/``) when the tensorboard package is installed."""
 
     def __init__(self, run_dir):
         self.path = None if run_dir is None else Path(run_dir) / "log.csv"
         self.start = time.perf_counter()
-        if self.path is not None and not self.path.exists():
+        self.board = None
+        if self.path is None:
+            return
+        if not self.path.exists():
             with self.path.open("w", newline="") as fh:
                 csv.DictWriter(fh, LOG_FIELDS).writeheader()
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            return
+        self.board = SummaryWriter(str(Path(run_dir) / "tb"))
 
     def write(self, **row):
         if self.path is None:
@@ -83,6 +92,11 @@ class RunLog:
         row["time"] = round(time.perf_counter() - self.start, 3)
         with self.path.open("a", newline="") as fh:
             csv.DictWriter(fh, LOG_FIELDS).writerow(row)
+        if self.board is not None:
+            where = "/".join(str(row[k]) for k in ("stage", "event", "env") if row.get(k))
+            for key in ("return", "success", "length", "critic_loss", "vae_loss", "n_segments"):
+                if row.get(key) is not None:
+                    self.board.add_scalar(f"{where}/{key}", float(row[key]), int(row["step"]))
 
 
 class Trainer:
@@ -291,11 +305,13 @@ class Trainer:
             return batch, None
         if c.value_timing == "collect":
             return batch, batch["next_values"]
-        nxt = self.agent.target_actions(batch["next_obs"])
-        rewards, _ = self.label(batch["obs"], batch["actions"])
-        _, next_values = self.label(batch["next_obs"], nxt)
-        batch["rewards"] = rewards.astype(np.float32)
-        return batch, next_values
+        n = len(batch["obs"])
+        nxt = self.agent.target_actions(batch["next_obs"]).reshape(n, -1)
+        # One look-up for both: r_hat at (s, a) and Q_hat at (s', pi'(s')).
+        r_hat, q_hat = self.label(np.concatenate([batch["obs"], batch["next_obs"]]),
+                                  np.concatenate([batch["actions"], nxt]))
+        batch["rewards"] = r_hat[:n].astype(np.float32)
+        return batch, q_hat[n:]
 
     def _schedule(self, stage2):
         c = self.config
