@@ -4,7 +4,8 @@
 scopes "ball" (Eq. 16), "cluster" and "global" (plain kNN, Fig. 5's ablation). "kmeans" and
 "dbscan" are Table 12's drop-in segmenters: a query's neighbours are sought inside the cluster it
 is assigned to (KMeans' nearest centre; DBSCAN's nearest core sample within eps, otherwise the
-whole space, Eq. 2's second case), with the same weights (Eq. 1).
+whole space, Eq. 2's second case), with the same weights (Eq. 1). Without ``eps`` DBSCAN takes
+it from the k-distance heuristic on z.
 """
 
 import numpy as np
@@ -24,12 +25,19 @@ class SegmentRegressor:
         if segmenter == "kmeans":
             self.clusterer = KMeans(n_clusters=params.get("n_clusters", 10), n_init=1, random_state=seed)
         elif segmenter == "dbscan":
-            self.clusterer = DBSCAN(eps=params.get("eps", 0.5), min_samples=params.get("min_samples", 5))
+            self.eps, self.min_samples = params.get("eps"), params.get("min_samples", 5)
+            self.clusterer = DBSCAN(eps=self.eps or 1.0, min_samples=self.min_samples)
         else:
             raise ValueError(f"unknown segmenter {segmenter!r}; known: {SEGMENTERS}")
         self.segmenter, self.n_neighbors = segmenter, n_neighbors
 
     def fit(self, Z, y):
+        if self.segmenter == "dbscan" and self.eps is None:
+            # The k-distance heuristic: eps = the 90th percentile of each sample's distance to
+            # its min_samples-th neighbour (z has no natural unit, so a fixed eps means nothing).
+            k = min(self.min_samples, len(Z) - 1)
+            dist, _ = NearestNeighbors(n_neighbors=k + 1).fit(Z).kneighbors(Z)
+            self.clusterer.set_params(eps=float(np.quantile(dist[:, k], 0.9)) or 1.0)
         self.labels_ = self.clusterer.fit(Z).labels_
         self._Z, self._y = Z, np.asarray(y, dtype=np.float64)
         self._global = NearestNeighbors().fit(Z)

@@ -46,6 +46,7 @@ HELP = {
     "kl_weight": "weight of the KL term in L_VAE (Eq. 6)",
     "beta": "weight of the dynamics loss L_dy (Eq. 9)",
     "vanilla_vae": "drop the dynamics head and L_dy (Table 2's vanilla VAE)",
+    "conditional_decoder": "decode from z and s (Eq. 5, HyAR) rather than from z alone",
     "scale_delta": "fit the dynamics head to delta / std(delta) over D* (unit-free L_dy)",
     "vae_every": "stage 1: VAE update every this many steps",
     "vae_steps": "minibatch steps per VAE update",

@@ -40,6 +40,7 @@ class Config:
     kl_weight: float = 0.5
     beta: float = 5.0
     vanilla_vae: bool = False
+    conditional_decoder: bool = False  # True: Eq. 5's p(s_hat, a_hat | z, s), as HyAR; False: from z alone
     scale_delta: bool = True      # L_dy on delta / std(delta): beta then weighs it unit-free
     vae_every: int = 1_000
     vae_steps: int = 200

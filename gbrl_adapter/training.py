@@ -122,6 +122,7 @@ class Trainer:
                                      hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
                                      lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
                                      scale_delta=config.scale_delta,
+                                     conditional=config.conditional_decoder,
                                      batch_size=config.batch_size, seed=config.seed, device=config.device)
         self._n_actions = n_actions
         self.approximator = self._new_approximator()

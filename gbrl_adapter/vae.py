@@ -1,10 +1,16 @@
 """The environmental-influence-aware VAE (Eq. 5-9, Table 4), after HyAR's conditional VAE.
 
-Encoder q(z | s, a): (s, a) -> 256 -> 256 -> mean and log-std of z. Decoder p(s_hat, a_hat | z, s):
-a state embedding and a latent embedding joined by an element-wise product (Table 4's note),
-then 256 -> 256 -> the reconstructed action and state. The cascaded head h (Eq. 7) sits after the
-decoder's hidden layer and predicts delta = s' - s. ``dynamics=False`` drops the head and L_dy:
-the paper's "vanilla VAE" of Table 2.
+Encoder q(z | s, a): (s, a) -> 256 -> 256 -> mean and log-std of z. Decoder: a latent embedding
+z -> 256, then 256 -> 256 -> the reconstructed action and state. The cascaded head h (Eq. 7) sits
+after the decoder's hidden layer and predicts delta = s' - s. ``dynamics=False`` drops the head
+and L_dy: the paper's "vanilla VAE" of Table 2.
+
+``conditional=True`` is Eq. 5 as printed, p(s_hat, a_hat | z, s): the latent embedding times a
+state embedding (Table 4's element-wise product, as in HyAR). Then the decoder already knows s,
+z only needs to carry a, and neighbours in z are neighbours in action: on GridMaze this made
+r_hat far worse (benchmarks/gbrl_approximation.py), so the default decodes from z alone.
+``scale_delta`` fits the head to delta / std(delta) over D*, so that beta weighs L_dy whatever
+the units of the state; raw delta (the paper) is the other choice.
 """
 
 import numpy as np
@@ -18,10 +24,10 @@ LOG_STD_RANGE = (-4.0, 15.0)
 
 
 class InfluenceVAE(nn.Module):
-    def __init__(self, obs_dim, action_dim, latent_dim=5, hidden=256, dynamics=True):
+    def __init__(self, obs_dim, action_dim, latent_dim=5, hidden=256, dynamics=True, conditional=False):
         super().__init__()
         self.obs_dim, self.action_dim, self.latent_dim = obs_dim, action_dim, latent_dim
-        self.dynamics = dynamics
+        self.dynamics, self.conditional = dynamics, conditional
         self.encoder = nn.Sequential(nn.Linear(obs_dim + action_dim, hidden), nn.ReLU(),
                                      nn.Linear(hidden, hidden), nn.ReLU())
         self.mean = nn.Linear(hidden, latent_dim)
@@ -42,7 +48,8 @@ class InfluenceVAE(nn.Module):
 
     def decode(self, z, obs):
         """(a_hat, s_hat, delta_hat) from z and s (Eq. 5, 7); delta_hat is None without the head."""
-        h = self.decoder(self.latent_embed(z) * self.state_embed(obs))
+        h = self.latent_embed(z)
+        h = self.decoder(h * self.state_embed(obs) if self.conditional else h)
         delta = self.delta_head(h) if self.dynamics else None
         return self.action_out(h), self.state_out(h), delta
 
@@ -69,11 +76,13 @@ class InfluenceVAE(nn.Module):
 class LatentEncoder:
     """An InfluenceVAE with its optimiser: trained on D*, it maps (s, a) batches to z (the mean)."""
 
-    def __init__(self, obs_dim, action_dim, *, latent_dim=5, hidden=256, dynamics=True, lr=1e-4,
+    def __init__(self, obs_dim, action_dim, *, latent_dim=5, hidden=256, dynamics=True,
+                 conditional=False, lr=1e-4,
                  kl_weight=0.5, beta=5.0, scale_delta=True, batch_size=128, seed=0, device="cpu"):
         self.device = torch.device(device)
         torch.manual_seed(seed)
-        self.model = InfluenceVAE(obs_dim, action_dim, latent_dim, hidden, dynamics).to(self.device)
+        self.model = InfluenceVAE(obs_dim, action_dim, latent_dim, hidden, dynamics,
+                                  conditional).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=lr)
         self.kl_weight, self.beta, self.batch_size = kl_weight, beta, batch_size
         self.scale_delta = scale_delta
