@@ -59,14 +59,17 @@ def sb3_td3_updates(n_updates, repeats):
 def stage_rates(pretrain_steps, finetune_steps, repeats):
     """Stage 2 steps/s, with and without the balls, on the large maze after the same stage 1."""
     base = {"pretrain_steps": pretrain_steps, "finetune_steps": finetune_steps, "eval_every": 10**9,
-            "checkpoint_every": 10**9, "rebuild_every": max(finetune_steps // 4, 1)}
+            "checkpoint_every": 10**9, "rebuild_every": min(Config().rebuild_every, finetune_steps // 2)}
     trainer = Trainer(Config(**base))
     trainer.pretrain()
     state = trainer.state()
     rates = {}
-    for name, reward in (("plain TD3, with reward", True), ("GBRL stage 2, no reward", False)):
-        def run(reward=reward):
-            t = Trainer(Config(**base, finetune_reward=reward))
+    variants = {"plain TD3, with reward": {"finetune_reward": True},
+                "GBRL stage 2, value_timing=update": {"value_timing": "update"},
+                "GBRL stage 2, value_timing=collect": {"value_timing": "collect"}}
+    for name, extra in variants.items():
+        def run(extra=extra):
+            t = Trainer(Config(**base, **extra))
             t.agent.load_state_dict(state["agent"])
             t.encoder.load_state_dict(state["encoder"])
             t.dstar.load_state_dict(state["dstar"])
@@ -84,7 +87,7 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(1)
     n_updates, repeats = (300, 3) if args.quick else (2000, 5)
-    pre, fine = (2000, 1000) if args.quick else (10_000, 5000)
+    pre, fine = (2000, 1000) if args.quick else (10_000, 6000)
     ours, sb3 = our_td3_updates(n_updates, repeats), sb3_td3_updates(n_updates, repeats)
     print("| agent updates (TD3, batch 128, 256-128 nets) | updates/s | ratio |")
     print("|---|---:|---:|")
@@ -93,7 +96,8 @@ def main():
     print(f"| gbrl_adapter TD3 | {ours:.0f} | {ours / sb3:.2f} |" if sb3 else f"| gbrl_adapter TD3 | {ours:.0f} | |")
     rates = stage_rates(pre, fine, max(1, repeats // 2 + 1))
     plain = rates["plain TD3, with reward"]
-    print(f"\n| GridMaze-Large-v0, {fine} steps after {pre} of stage 1 | steps/s | ratio |")
+    print(f"\n| GridMaze-Large-v0, {fine} steps after {pre} of stage 1, rebuild every "
+          f"{min(Config().rebuild_every, fine // 2)} | steps/s | ratio |")
     print("|---|---:|---:|")
     for name, rate in rates.items():
         print(f"| {name} | {rate:.0f} | {rate / plain:.2f} |")

@@ -111,5 +111,6 @@ class ValueApproximator:
         """(r_hat, Q_hat) for a batch of pairs (Eq. 15), each of shape (n,)."""
         if self.regressor is None:
             raise RuntimeError("the approximator has not been fitted on D* yet")
-        y = self.regressor.predict(self.encoder.encode(obs, actions))
+        Z = self.encoder.encode(obs, actions)          # C-contiguous float64, the fitted width
+        y = self.regressor.predict(Z, check_input=False) if self.segmenter == "gb" else self.regressor.predict(Z)
         return y[:, 0], y[:, 1]

@@ -6,15 +6,20 @@ the sample set D* and the value approximator. Its loops read top to bottom:
 Stage 1  act (uniform at first, then pi + N(0, 0.1)), fill D and D*, update the agent from D,
          every ``vae_every`` steps update the VAE on D* (Eq. 9). At the end: train the VAE once
          more, encode D*, build the balls (Eq. 10-14), store per sample r and the critic's Q.
-Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Each update labels its
-         batch from the balls: r_hat(s, a) and Q_hat(s', pi'(s')) (Eq. 15-16), y = r_hat + gamma
-         Q_hat (Eq. 3), actor by Eq. 4. Every ``rebuild_every`` steps: label the new D* samples with
-         r_hat, retrain the VAE on D*, rebuild the balls with the critic's current values.
+Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Transitions get their
+         labels from the balls: r_hat(s, a) and Q_hat(s', pi'(s')) (Eq. 15-16); the critic
+         learns y = r_hat + gamma (1 - done) Q_hat (Eq. 3), the actor by Eq. 4. Every
+         ``rebuild_every`` steps: label the new D* samples with r_hat, retrain the VAE on D*,
+         rebuild the balls with the critic's current values. The episode's end (terminated)
+         still comes from the environment: it is part of the dynamics, not of the reward.
 
 Choices the paper leaves open (Config): ``value_timing`` "update" labels each batch when it is
-used (Eq. 3's pi' at update time) or "collect" once, when the transition is collected
-(Algorithm 1's order); ``refresh_values`` rebuilds the balls on all of D* with the current
+used, or "collect" labels a transition once, when it is collected (Algorithm 1's order), and
+labels all of D again after each rebuild; both take Q_hat at pi'(s'), the target actor of Eq. 3.
+"collect" ran at 0.97x the steps/s of plain training against 0.80x for "update"
+(benchmarks/gbrl_speed.py). ``refresh_values`` rebuilds the balls on all of D* with the current
 critic's values, or keeps stage 1's samples and values (only their codes are refreshed).
+PPO collects a rollout first and labels it as a whole, so ``value_timing`` does not apply.
 """
 
 import contextlib
@@ -280,10 +285,8 @@ class Trainer:
                 if stage2:
                     reward = 0.0                  # HiddenReward already returned 0.0; D holds no reward
                     if c.value_timing == "collect":
-                        nxt = agent.act(next_obs).reshape(1, -1)
-                        reward_hat, _ = self.label(obs.reshape(1, -1), action.reshape(1, -1))
-                        _, next_q = self.label(next_obs.reshape(1, -1), nxt)
-                        reward, next_value = float(reward_hat[0]), float(next_q[0])
+                        r_hat, q_hat = self._label_transitions(obs[None], action[None], next_obs[None])
+                        reward, next_value = float(r_hat[0]), float(q_hat[0])
                 self.replay.add(obs, action, reward, next_obs, terminated, next_value)
                 self.dstar.add(obs, action, reward, next_obs, terminated)
                 self._obs = None if done else next_obs
@@ -306,13 +309,25 @@ class Trainer:
             return batch, None
         if c.value_timing == "collect":
             return batch, batch["next_values"]
-        n = len(batch["obs"])
-        nxt = self.agent.target_actions(batch["next_obs"]).reshape(n, -1)
-        # One look-up for both: r_hat at (s, a) and Q_hat at (s', pi'(s')).
-        r_hat, q_hat = self.label(np.concatenate([batch["obs"], batch["next_obs"]]),
-                                  np.concatenate([batch["actions"], nxt]))
-        batch["rewards"] = r_hat[:n].astype(np.float32)
-        return batch, q_hat[n:]
+        r_hat, q_hat = self._label_transitions(batch["obs"], batch["actions"], batch["next_obs"])
+        batch["rewards"] = r_hat.astype(np.float32)
+        return batch, q_hat
+
+    def _label_transitions(self, obs, actions, next_obs):
+        """r_hat at (s, a) and Q_hat at (s', pi'(s')) (Eq. 3, 15), in one look-up."""
+        n = len(obs)
+        nxt = self.agent.target_actions(next_obs).reshape(n, -1)
+        r_hat, q_hat = self.label(np.concatenate([obs, next_obs]), np.concatenate([actions, nxt]))
+        return r_hat[:n], q_hat[n:]
+
+    def relabel_replay(self, chunk=8192):
+        """value_timing="collect": after a rebuild, label all of D again with the new balls."""
+        data = self.replay.arrays()
+        for start in range(0, self.replay.size, chunk):
+            part = slice(start, start + chunk)
+            r_hat, q_hat = self._label_transitions(data["obs"][part], data["actions"][part],
+                                                   data["next_obs"][part])
+            data["rewards"][part], data["next_values"][part] = r_hat, q_hat
 
     def _schedule(self, stage2):
         c = self.config
@@ -322,6 +337,8 @@ class Trainer:
             self.label_new_samples()
             self.train_vae()
             self.build_balls()
+            if c.value_timing == "collect":
+                self.relabel_replay()
 
     def _on_policy(self, env, env_id, steps, stage2, warmup=False):
         agent = self.agent
@@ -404,8 +421,11 @@ class Trainer:
         return trainer
 
 
+# Settings a loaded checkpoint may change: budgets, reporting, and what only stage 2 reads (so
+# that one stage 1 can be fine-tuned several ways).
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
-               "checkpoint_every", "device", "threads"}
+               "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
+               "value_timing", "refresh_values"}
 
 
 def read_checkpoint(path):

@@ -97,7 +97,6 @@ class LatentEncoder:
         if self.scale_delta:
             std = np.std(data["next_obs"] - data["obs"], axis=0)
             self.delta_scale = as_tensor(np.where(std > 1e-8, std, 1.0), self.device)
-        self.model.train()
         for _ in range(steps):
             idx = self.rng.integers(0, n, size=min(self.batch_size, n))
             obs, actions = as_tensor(data["obs"][idx], self.device), as_tensor(data["actions"][idx], self.device)
@@ -112,13 +111,13 @@ class LatentEncoder:
     @torch.no_grad()
     def encode(self, obs, actions, chunk=65536):
         """z = the mean of q(z | s, a) for each row, float64 (the balls' input)."""
-        self.model.eval()
-        out = []
+        out = np.empty((len(obs), self.model.latent_dim), dtype=np.float64)
+        model = self.model
         for start in range(0, len(obs), chunk):
-            o = as_tensor(obs[start:start + chunk], self.device)
-            a = as_tensor(actions[start:start + chunk], self.device)
-            out.append(self.model.encode(o, a)[0].cpu().numpy())
-        return np.concatenate(out).astype(np.float64) if out else np.zeros((0, self.model.latent_dim))
+            x = torch.from_numpy(np.concatenate([obs[start:start + chunk], actions[start:start + chunk]],
+                                                axis=1, dtype=np.float32)).to(self.device)
+            out[start:start + chunk] = model.mean(model.encoder(x)).cpu().numpy()
+        return out
 
     @torch.no_grad()
     def predict_delta(self, obs, actions):

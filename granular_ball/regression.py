@@ -101,19 +101,23 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self._y = np.asarray(y, dtype=np.float64)
         return self
 
-    def predict(self, X):
+    def predict(self, X, check_input=True):
         """Eq. 15: the weighted mean of the targets of each query's k neighbours.
 
         Parameters
         ----------
         X : array-like of shape (n_queries, n_features)
+        check_input : bool, default=True
+            False skips the validation of ``X`` (as in scikit-learn's trees), for a caller in a
+            hot loop that already holds a C-contiguous float64 array of the fitted width.
 
         Returns
         -------
         y : ndarray of shape (n_queries,) or (n_queries, n_outputs)
         """
-        check_is_fitted(self)
-        X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+        if check_input:
+            check_is_fitted(self)
+            X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
         k = min(self.n_neighbors, self._y.shape[0])
         dist, idx = self.clusterer_._scoped_kneighbors(X, k, self.scope)
         weights = similarity_weights(dist)

@@ -55,10 +55,11 @@ def finetune_from(checkpoint, **overrides):
     return trainer
 
 
-def test_stage2_never_sees_the_reward(stage1, monkeypatch):
-    clean = finetune_from(stage1)
+@pytest.mark.parametrize("stage2", [{}, {"value_timing": "collect"}, {"refresh_values": False}])
+def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
+    clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
-    poisoned = finetune_from(stage1)
+    poisoned = finetune_from(stage1, **stage2)
     assert_same(parameters(clean), parameters(poisoned))
     probe = clean.dstar.arrays()
     np.testing.assert_array_equal(clean.label(probe["obs"][:50], probe["actions"][:50]),
