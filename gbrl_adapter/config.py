@@ -50,7 +50,7 @@ class Config:
     n_neighbors: int = 5
     scope: str = "ball"
     rebuild_every: int = 5_000
-    value_timing: str = "update"
+    value_timing: str = "collect"
     refresh_values: bool = True
     segmenter_params: dict = field(default_factory=dict)
 

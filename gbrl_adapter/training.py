@@ -16,8 +16,8 @@ Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Transitio
 Choices the paper leaves open (Config): ``value_timing`` "update" labels each batch when it is
 used, or "collect" labels a transition once, when it is collected (Algorithm 1's order), and
 labels all of D again after each rebuild; both take Q_hat at pi'(s'), the target actor of Eq. 3.
-"collect" ran at 0.97x the steps/s of plain training against 0.80x for "update"
-(benchmarks/gbrl_speed.py). ``refresh_values`` rebuilds the balls on all of D* with the current
+"collect" (the default) ran at 0.97x the steps/s of plain training against 0.80x for "update"
+(benchmarks/gbrl_speed.py), and fine-tuned no worse (benchmarks/gbrl_gridmaze.py). ``refresh_values`` rebuilds the balls on all of D* with the current
 critic's values, or keeps stage 1's samples and values (only their codes are refreshed).
 PPO collects a rollout first and labels it as a whole, so ``value_timing`` does not apply.
 """

@@ -1,4 +1,4 @@
-"""The README's main job runs and writes its figure."""
+"""The clustering demo in the README runs and writes its figure."""
 
 import subprocess
 import sys
