@@ -8,6 +8,7 @@ reference). The policies are evaluated greedily on 30 seeded episodes.
 
     python benchmarks/gbrl_gridmaze.py                # 3 seeds, about half an hour on 2 cores
     python benchmarks/gbrl_gridmaze.py --quick        # 1 seed, small budgets
+    python benchmarks/gbrl_gridmaze.py --stage2 no-refresh --no-ideal   # one more variant
 """
 
 import argparse
@@ -19,17 +20,23 @@ import numpy as np
 from gbrl_adapter import Config, Trainer, evaluate
 from gbrl_adapter.training import CHECKPOINT
 
-STAGE2 = {
-    "GBRL, no reward (value_timing=update)": {"value_timing": "update"},
-    "GBRL, no reward (value_timing=collect)": {"value_timing": "collect"},
-    "fine-tuned with the true reward": {"finetune_reward": True},
+STAGE2 = {  # key: (row name, stage 2 settings)
+    "update": ("GBRL, no reward (value_timing=update)", {"value_timing": "update"}),
+    "collect": ("GBRL, no reward (value_timing=collect)", {"value_timing": "collect"}),
+    "no-refresh": ("GBRL, no reward (collect, refresh_values=False)",
+                   {"value_timing": "collect", "refresh_values": False}),
+    "reward": ("fine-tuned with the true reward", {"finetune_reward": True}),
 }
+DEFAULT_ROWS = ("update", "collect", "reward")
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--stage2", nargs="+", choices=sorted(STAGE2), default=DEFAULT_ROWS,
+                        help="which stage 2 variants to run")
+    parser.add_argument("--no-ideal", action="store_true", help="skip training from scratch")
     args = parser.parse_args()
     seeds = range(1 if args.quick else args.seeds)
     budget = {"pretrain_steps": 3000, "finetune_steps": 2000} if args.quick else {}
@@ -42,11 +49,14 @@ def main():
             first.pretrain()
             rows.setdefault("stage 1 policy, zero-shot", []).append(
                 evaluate(first.agent, first.complex_id, episodes, 50_000))
-            for name, extra in STAGE2.items():
+            for name, extra in (STAGE2[key] for key in args.stage2):
                 trainer = Trainer.load(Path(tmp) / f"s{seed}" / CHECKPOINT, overrides=extra)
                 trainer.finetune()
                 rows.setdefault(name, []).append(evaluate(trainer.agent, trainer.complex_id, episodes, 50_000))
             total = config.pretrain_steps + config.finetune_steps
+            if args.no_ideal:
+                print(f"seed {seed} done", flush=True)
+                continue
             ideal = Trainer(Config(seed=seed, simple_env="GridMaze-Large-v0", pretrain_steps=total,
                                    eval_every=10**9, checkpoint_every=10**9))
             ideal.pretrain()

@@ -138,5 +138,6 @@ def test_regression_matches_brute_force(scope):
     dist, idx = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb, gbc.balls_.ball_labels[qb], 5, scope)
     expected = np.einsum("qk,qko->qo", ref.weights(dist), Y[idx])
     np.testing.assert_allclose(reg.predict(Q), expected, rtol=1e-10)
+    np.testing.assert_array_equal(reg.predict(np.ascontiguousarray(Q), check_input=False), reg.predict(Q))
     reg1 = GranularBallRegressor(n_neighbors=5, scope=scope).fit(X, Y[:, 1])
     np.testing.assert_allclose(reg1.predict(Q), expected[:, 1], rtol=1e-10)
