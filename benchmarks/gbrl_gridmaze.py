@@ -1,8 +1,8 @@
 """GBRL on GridMaze against its baselines: success rate and true return in the large maze.
 
 Per seed: stage 1 (TD3 in GridMaze-Small-v0, the CLI's defaults), then, from that one
-checkpoint, stage 2 in GridMaze-Large-v0 three ways: GBRL without reward (value_timing "update"
-and "collect"), and plain fine-tuning with the true reward. The "ideal" row trains TD3 from
+checkpoint, stage 2 in GridMaze-Large-v0 four ways: GBRL without reward (value_timing "update"
+and "collect" with refreshed values, and the default), and plain fine-tuning with the true reward. The "ideal" row trains TD3 from
 scratch in the large maze with reward for the same total number of steps (the paper's upper
 reference). The policies are evaluated greedily on 30 seeded episodes.
 
@@ -21,13 +21,15 @@ from gbrl_adapter import Config, Trainer, evaluate
 from gbrl_adapter.training import CHECKPOINT
 
 STAGE2 = {  # key: (row name, stage 2 settings)
-    "update": ("GBRL, no reward (value_timing=update)", {"value_timing": "update"}),
-    "collect": ("GBRL, no reward (value_timing=collect)", {"value_timing": "collect"}),
-    "no-refresh": ("GBRL, no reward (collect, refresh_values=False)",
+    "update": ("GBRL, no reward (value_timing=update, refresh_values=True)",
+               {"value_timing": "update", "refresh_values": True}),
+    "collect": ("GBRL, no reward (value_timing=collect, refresh_values=True)",
+                {"value_timing": "collect", "refresh_values": True}),
+    "no-refresh": ("GBRL, no reward (collect, refresh_values=False: the default)",
                    {"value_timing": "collect", "refresh_values": False}),
     "reward": ("fine-tuned with the true reward", {"finetune_reward": True}),
 }
-DEFAULT_ROWS = ("update", "collect", "reward")
+DEFAULT_ROWS = ("update", "collect", "no-refresh", "reward")
 
 
 def main():

@@ -56,7 +56,8 @@ HELP = {
     "scope": "where neighbours are sought: ball (Eq. 16), cluster, or global (plain kNN)",
     "rebuild_every": "stage 2: retrain the VAE and rebuild the balls every this many steps",
     "value_timing": "label a transition when it is used (update) or when collected (collect)",
-    "refresh_values": "rebuild the balls with the critic's current values on all of D*",
+    "refresh_values": "rebuild the balls on all of D* with the critic's current values, instead of "
+                      "stage 1's samples and values",
 }
 CHOICES = {"scenario": sorted(SCENARIOS), "algo": sorted(AGENTS), "segmenter": list(SEGMENTERS),
            "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"]}

@@ -51,7 +51,7 @@ class Config:
     scope: str = "ball"
     rebuild_every: int = 5_000
     value_timing: str = "collect"
-    refresh_values: bool = True
+    refresh_values: bool = False
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):

@@ -17,8 +17,12 @@ Choices the paper leaves open (Config): ``value_timing`` "update" labels each ba
 used, or "collect" labels a transition once, when it is collected (Algorithm 1's order), and
 labels all of D again after each rebuild; both take Q_hat at pi'(s'), the target actor of Eq. 3.
 "collect" (the default) ran at 0.97x the steps/s of plain training against 0.80x for "update"
-(benchmarks/gbrl_speed.py), and fine-tuned no worse (benchmarks/gbrl_gridmaze.py). ``refresh_values`` rebuilds the balls on all of D* with the current
-critic's values, or keeps stage 1's samples and values (only their codes are refreshed).
+(benchmarks/gbrl_speed.py), and fine-tuned no worse (benchmarks/gbrl_gridmaze.py).
+``refresh_values`` True rebuilds the balls on all of D* with the current critic's values (stage 2
+samples carry their r_hat); False (the default) keeps stage 1's samples, rewards and values and
+refreshes only their codes. False lost less success on GridMaze (0.31 +- 0.04 against
+0.20 +- 0.12 over 3 seeds, benchmarks/gbrl_gridmaze.py) and avoids a loop in which a critic
+trained on r_hat feeds its own values back into the balls.
 PPO collects a rollout first and labels it as a whole, so ``value_timing`` does not apply.
 """
 
@@ -334,7 +338,8 @@ class Trainer:
         if not stage2 and self.step % c.vae_every == 0 and self.stage == "pretrain":
             self.train_vae()
         if stage2 and self.step % c.rebuild_every == 0:
-            self.label_new_samples()
+            if c.refresh_values:
+                self.label_new_samples()
             self.train_vae()
             self.build_balls()
             if c.value_timing == "collect":

@@ -55,7 +55,7 @@ def finetune_from(checkpoint, **overrides):
     return trainer
 
 
-@pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": False}])
+@pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
