@@ -9,6 +9,7 @@ reference). The policies are evaluated greedily on 30 seeded episodes.
     python benchmarks/gbrl_gridmaze.py                # 3 seeds, about half an hour on 2 cores
     python benchmarks/gbrl_gridmaze.py --quick        # 1 seed, small budgets
     python benchmarks/gbrl_gridmaze.py --stage2 no-refresh --no-ideal   # one more variant
+    python benchmarks/gbrl_gridmaze.py --stage2 knn kmeans dbscan --no-ideal   # the ablations
 """
 
 import argparse
@@ -28,6 +29,11 @@ STAGE2 = {  # key: (row name, stage 2 settings)
     "no-refresh": ("GBRL, no reward (collect, refresh_values=False: the default)",
                    {"value_timing": "collect", "refresh_values": False}),
     "reward": ("fine-tuned with the true reward", {"finetune_reward": True}),
+    # ablations (Fig. 5, Table 12): the defaults with another segmentation of the same D*
+    "knn": ("ablation: plain kNN, no balls (scope=global)", {"scope": "global"}),
+    "kmeans": ("ablation: KMeans (k = 10) instead of the balls",
+               {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
+    "dbscan": ("ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}),
 }
 DEFAULT_ROWS = ("update", "collect", "no-refresh", "reward")
 

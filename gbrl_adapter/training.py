@@ -400,12 +400,19 @@ class Trainer:
 
     @classmethod
     def load(cls, path, run_dir=None, progress=False, overrides=None):
-        """A Trainer restored from a checkpoint; ``overrides`` may change budgets, not the setup."""
+        """A Trainer restored from a checkpoint; ``overrides`` may change budgets and stage 2
+        settings, not the setup. Changing a segmentation setting (``SEGMENTATION_KEYS``) of a
+        checkpoint taken at the start of stage 2 rebuilds the balls on stage 1's D*: the
+        ablations of Fig. 5 and Table 12 from one stage 1."""
         state = read_checkpoint(path)
         values = dict(state["config"])
+        fresh_stage2 = state["stage"] == "finetune" and state["step"] == 0
+        resegment = False
         for key, value in (overrides or {}).items():
             value = tuple(value) if isinstance(value, list) else value
-            if key not in BUDGET_KEYS and values.get(key) != value:
+            if key in SEGMENTATION_KEYS and fresh_stage2:
+                resegment = resegment or values.get(key) != value
+            elif key not in BUDGET_KEYS and values.get(key) != value:
                 raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
                                  f"not {value!r}; start a new run directory to change it")
             values[key] = value
@@ -423,6 +430,8 @@ class Trainer:
         trainer.approximator.regressor = state["approximator"]
         if state["values"] is not None:
             trainer._values = state["values"]
+        if resegment:
+            trainer.build_balls()
         return trainer
 
 
@@ -431,6 +440,7 @@ class Trainer:
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
+SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity"}
 
 
 def read_checkpoint(path):

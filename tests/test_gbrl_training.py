@@ -142,6 +142,24 @@ def test_corrupt_and_mismatched_checkpoints_are_refused(stage1, tmp_path):
         Trainer.load(tmp_path / "missing.pt")
 
 
+def test_a_fresh_stage2_may_change_the_segmentation(stage1):
+    """Fig. 5 / Table 12 ablations from one stage 1: the balls are rebuilt, the agent is kept."""
+    base = Trainer.load(stage1)
+    knn = Trainer.load(stage1, overrides={"scope": "global"})
+    kmeans = Trainer.load(stage1, overrides={"segmenter": "kmeans", "segmenter_params": {"n_clusters": 4}})
+    assert knn.approximator.scope == "global" and kmeans.approximator.n_segments == 4
+    assert_same(parameters(base), parameters(kmeans))
+    data = base.dstar.arrays()
+    r_base, _ = base.label(data["obs"][:40], data["actions"][:40])
+    r_knn, _ = knn.label(data["obs"][:40], data["actions"][:40])
+    assert not np.array_equal(r_base, r_knn)
+    started = Trainer.load(stage1, overrides={"finetune_steps": 50})
+    started.finetune()
+    started.save(stage1.parent / "started.pt")
+    with pytest.raises(ValueError, match="made with scope"):
+        Trainer.load(stage1.parent / "started.pt", overrides={"scope": "global"})
+
+
 def test_stage2_before_stage1_is_refused():
     with pytest.raises(RuntimeError, match="pretrain first"):
         Trainer(tiny()).finetune()
