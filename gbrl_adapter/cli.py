@@ -141,7 +141,7 @@ def _trainer(args, need_stage1=False):
 def _evaluate_both(trainer, episodes, label):
     rows = []
     for env_id in (trainer.simple_id, trainer.complex_id):
-        result = evaluate(trainer.agent, env_id, episodes, 20_000 + trainer.config.seed, trainer.discrete)
+        result = evaluate(trainer.agent, env_id, episodes, 20_000 + trainer.config.seed)
         rows.append({"policy": label, "env": env_id, **result})
     return rows
 
@@ -204,7 +204,7 @@ def cmd_evaluate(args):
         rows = _evaluate_both(trainer, args.episodes, label)
     else:
         rows = [{"policy": label, "env": args.env,
-                 **evaluate(trainer.agent, args.env, args.episodes, 20_000, trainer.discrete)}]
+                 **evaluate(trainer.agent, args.env, args.episodes, 20_000)}]
     print(format_table(rows))
 
 

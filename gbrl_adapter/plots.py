@@ -18,11 +18,8 @@ def _pyplot():
 def learning_curves(log_path, out_path):
     """Greedy-policy success rate and return per evaluation, for each stage and scenario."""
     curves = defaultdict(list)
-    offset = {}
     with open(log_path, newline="") as fh:
         rows = [r for r in csv.DictReader(fh) if r["event"] == "eval"]
-    for row in rows:
-        offset.setdefault(row["stage"], 0)
     pretrain_end = max((int(r["step"]) for r in rows if r["stage"] == "pretrain"), default=0)
     for row in rows:
         step = int(row["step"]) + (pretrain_end if row["stage"] == "finetune" else 0)

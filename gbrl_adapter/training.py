@@ -50,7 +50,7 @@ CHECKPOINT = "checkpoint.pt"
 STAGES = ("pretrain", "finetune", "done")
 
 
-def evaluate(agent, env_id, episodes, seed, discrete=False):
+def evaluate(agent, env_id, episodes, seed):
     """Success rate and mean true return of the greedy policy over ``episodes`` seeded episodes.
 
     An episode succeeds when ``info["success"]`` is ever true (PointMaze may go on after the goal),
@@ -208,7 +208,7 @@ class Trainer:
     def _evaluate_now(self):
         c = self.config
         for env_id in (self.simple_id, self.complex_id):
-            result = evaluate(self.agent, env_id, c.eval_episodes, 10_000 + c.seed, self.discrete)
+            result = evaluate(self.agent, env_id, c.eval_episodes, 10_000 + c.seed)
             self.log.write(stage=self.stage, step=self.step, event="eval", env=env_id, **result)
 
     def _env_step(self, env, env_id, action):
