@@ -39,18 +39,19 @@ class SegmentRegressor:
             dist, _ = NearestNeighbors(n_neighbors=k + 1).fit(Z).kneighbors(Z)
             self.clusterer.set_params(eps=float(np.quantile(dist[:, k], 0.9)) or 1.0)
         self.labels_ = self.clusterer.fit(Z).labels_
-        self._Z, self._y = Z, np.asarray(y, dtype=np.float64)
-        self._global = NearestNeighbors().fit(Z)
+        self._y = np.asarray(y, dtype=np.float64)
         self._members = {c: np.flatnonzero(self.labels_ == c) for c in np.unique(self.labels_) if c >= 0}
         self._index = {c: NearestNeighbors().fit(Z[m]) for c, m in self._members.items()}
-        if self.segmenter == "dbscan" and len(self.clusterer.core_sample_indices_):
-            self._core = NearestNeighbors(n_neighbors=1).fit(Z[self.clusterer.core_sample_indices_])
+        # Only DBSCAN leaves queries outside every cluster (label -1): they search all of z.
+        self._global = NearestNeighbors().fit(Z) if self.segmenter == "dbscan" else None
+        core = self.clusterer.core_sample_indices_ if self.segmenter == "dbscan" else []
+        self._core = NearestNeighbors(n_neighbors=1).fit(Z[core]) if len(core) else None
         return self
 
     def _assign(self, Z):
         if self.segmenter == "kmeans":
             return self.clusterer.predict(Z)
-        if not hasattr(self, "_core"):
+        if self._core is None:
             return np.full(len(Z), -1)
         dist, idx = self._core.kneighbors(Z)
         labels = self.labels_[self.clusterer.core_sample_indices_[idx[:, 0]]]
@@ -62,7 +63,7 @@ class SegmentRegressor:
         for c in np.unique(labels):
             rows = np.flatnonzero(labels == c)
             if c < 0:
-                index, members = self._global, np.arange(len(self._Z))
+                index, members = self._global, np.arange(len(self._y))
             else:
                 index, members = self._index[c], self._members[c]
             k = min(self.n_neighbors, len(members))

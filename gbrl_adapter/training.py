@@ -218,6 +218,15 @@ class Trainer:
         self._ep_success = self._ep_success or bool(info.get("success", terminated and reward > 0))
         return next_obs, float(reward), bool(terminated), bool(terminated or truncated)
 
+    def _record_step(self, env_id, bar, obs, action, reward, next_obs, terminated, done):
+        """What both loops do after a step: D* gets the transition, the step count advances."""
+        self.dstar.add(obs, action, reward, next_obs, terminated)
+        self._obs = None if done else next_obs
+        if done:
+            self._episode_done(env_id)
+        self.step += 1
+        bar.update(1)
+
     def _periodic(self, steps):
         c = self.config
         if self.step % c.eval_every == 0 or self.step == steps:
@@ -292,12 +301,7 @@ class Trainer:
                         r_hat, q_hat = self._label_transitions(obs[None], action[None], next_obs[None])
                         reward, next_value = float(r_hat[0]), float(q_hat[0])
                 self.replay.add(obs, action, reward, next_obs, terminated, next_value)
-                self.dstar.add(obs, action, reward, next_obs, terminated)
-                self._obs = None if done else next_obs
-                if done:
-                    self._episode_done(env_id)
-                self.step += 1
-                bar.update(1)
+                self._record_step(env_id, bar, obs, action, reward, next_obs, terminated, done)
                 if len(self.replay) >= c.batch_size and (not warmup or self.step >= c.learning_starts):
                     info = agent.update(*self._batch(stage2))
                     if done:
@@ -362,12 +366,7 @@ class Trainer:
                     for key, value in zip(rollout, (obs, action, log_prob, reward, next_obs,
                                                     float(terminated), float(done))):
                         rollout[key].append(value)
-                    self.dstar.add(obs, action, reward, next_obs, terminated)
-                    self._obs = None if done else next_obs
-                    if done:
-                        self._episode_done(env_id)
-                    self.step += 1
-                    bar.update(1)
+                    self._record_step(env_id, bar, obs, action, reward, next_obs, terminated, done)
                     self._schedule(stage2)
                     self._periodic(steps)
                 rollout = {k: np.asarray(v, dtype=np.float32) for k, v in rollout.items()}
