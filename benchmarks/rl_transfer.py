@@ -1,0 +1,357 @@
+"""GBRL's transfer results against the paper's baselines and ablations (Sec. 4, Tables 1, 2, 12, Fig. 5).
+
+For each pair (a simple and a complex scenario with one backbone) and seed, stage 1 runs once in
+the simple scenario and is cached; every row then starts from that checkpoint, except "scratch"
+(trains in the complex scenario only) and "vanilla" (its VAE is trained in stage 1):
+
+    zero-shot   the stage 1 policy, no fine-tuning
+    gbrl        reward-free fine-tuning in the complex scenario (the paper's method, our defaults)
+    reward      the same fine-tuning budget with the true reward (the paper's "ideal" reference)
+    scratch     the backbone trained in the complex scenario with reward, for both stages' steps
+    knn, kmeans, dbscan, vanilla   ablations of GBRL: plain kNN without balls (scope "global"),
+                KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
+    gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
+
+Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<row>/seed<N>.json
+as soon as it finishes, with its config, wall time, learning curve, git commit and, for the
+zero-shot and gbrl rows, the diagnostics: the error of r_hat against the complex scenario's
+true reward and of Q_hat against Monte-Carlo returns, per approximation scope (the true reward is
+read there for diagnosis only). Stored results are skipped, so the grid completes across
+sessions; the tables and figures are built from the stored files alone.
+
+    python benchmarks/rl_transfer.py --pairs gridmaze-td3 --seeds 5     # run what is missing, report
+    python benchmarks/rl_transfer.py --report                           # tables + figures only
+    python benchmarks/rl_transfer.py --quick                            # tiny budgets, temporary dir
+    python benchmarks/rl_transfer.py --pairs pointmaze-td3 --pretrain-steps 1000000 \\
+        --finetune-steps 5000000                                          # the paper's budget
+"""
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gbrl_adapter import Config, Trainer, evaluate, make_env
+from gbrl_adapter.plots import _pyplot
+from gbrl_adapter.scenarios import resolve, to_env_action
+from gbrl_adapter.training import CHECKPOINT
+
+HERE = Path(__file__).resolve().parent
+PAIRS = {  # name: (Config settings, default steps per stage); budgets scaled to 2 CPU cores
+    "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, 20_000),
+    "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, 30_000),
+    "pointmaze-ddpg": ({"scenario": "pointmaze", "algo": "ddpg"}, 30_000),
+    "doorkey-ppo": ({"scenario": "doorkey", "algo": "ppo"}, 100_000),
+}
+ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
+    "zero-shot": ("stage 1 policy, zero-shot", None),
+    "gbrl": ("GBRL, no reward (defaults)", {}),
+    "reward": ("fine-tuned with the true reward", {"finetune_reward": True}),
+    "scratch": ("from scratch in the complex scenario, with reward", None),
+    "knn": ("ablation: plain kNN, no balls (scope=global)", {"scope": "global"}),
+    "kmeans": ("ablation: KMeans (k = 10) instead of the balls",
+               {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
+    "dbscan": ("ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}),
+    "vanilla": ("ablation: vanilla VAE (no dynamics head)", {}),
+    "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
+    "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
+}
+DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
+EPISODES, EVAL_SEED = 30, 50_000
+PROBE_STEPS = 3000
+SCOPES = ("ball", "cluster", "global")
+
+
+# -- one result ---------------------------------------------------------------------------------
+def _curve(run_dir, env_id):
+    """(step, success, return) of each evaluation in ``env_id`` that the run logged, one per step
+    (a run whose simple and complex scenarios are the same logs each twice)."""
+    with open(Path(run_dir) / "log.csv", newline="") as fh:
+        points = {int(r["step"]): [int(r["step"]), float(r["success"]), float(r["return"])]
+                  for r in csv.DictReader(fh) if r["event"] == "eval" and r["env"] == env_id}
+    return list(points.values())
+
+
+def _r2(truth, pred):
+    var = float(np.var(truth))
+    return float("nan") if var == 0.0 else float(1.0 - np.mean((truth - pred) ** 2) / var)
+
+
+def _probe(trainer, steps, seed):
+    """The trainer's exploring policy in the complex scenario, with its true rewards and the
+    discounted Monte-Carlo return from each step to the end of its episode (unfinished episodes
+    at the end are dropped)."""
+    env, agent = make_env(trainer.complex_id), trainer.agent
+    gamma = trainer.config.gamma
+    rows, episode = [], []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
+        next_obs, reward, terminated, truncated, _ = env.step(to_env_action(action, env))
+        episode.append((obs, action, float(reward)))
+        obs = next_obs
+        if terminated or truncated:
+            ret = 0.0
+            for o, a, r in reversed(episode):
+                ret = r + gamma * ret
+                rows.append((o, a, r, ret))
+            episode = []
+            obs, _ = env.reset()
+    env.close()
+    obs, actions, rewards, returns = zip(*rows)
+    return (np.asarray(obs, np.float32), np.asarray(actions, np.float32),
+            np.asarray(rewards, np.float64), np.asarray(returns, np.float64))
+
+
+def diagnose(trainer, seed):
+    """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns) on a probe
+    of the complex scenario, per scope when the segmentation is the balls; the critic's own Q too."""
+    obs, actions, rewards, returns = _probe(trainer, PROBE_STEPS, seed)
+    approx = trainer.approximator
+    Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
+    scopes = SCOPES if approx.segmenter == "gb" else (approx.segmenter,)
+    out = {"probe_transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
+           "mc_return_mean": float(returns.mean())}
+    for scope in scopes:
+        regressor = copy.copy(approx.regressor)
+        if approx.segmenter == "gb":
+            regressor.scope = scope
+        y = regressor.predict(Z)
+        out[scope] = {"r_hat_r2": _r2(rewards, y[:, 0]), "r_hat_mae": float(np.abs(rewards - y[:, 0]).mean()),
+                      "q_hat_r2": _r2(returns, y[:, 1]), "q_hat_bias": float((y[:, 1] - returns).mean())}
+    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
+    out["critic"] = {"q_r2": _r2(returns, critic), "q_bias": float((critic - returns).mean())}
+    return out
+
+
+def _provenance():
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True,
+                                  check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return None
+
+    import numba
+    import sklearn
+    import torch
+
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--", "..")),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
+            "torch": torch.__version__, "numba": numba.__version__, "sklearn": sklearn.__version__,
+            "date": time.strftime("%Y-%m-%d")}
+
+
+def _write(path, result):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, path)
+
+
+def _stage1(cache, config):
+    """The finished stage 1 checkpoint in ``cache`` (resumed or run when missing), and its wall time."""
+    cache.mkdir(parents=True, exist_ok=True)
+    path, timing = cache / CHECKPOINT, cache / "stage1_wall_s.json"
+    if path.exists() and timing.exists():
+        return path, json.loads(timing.read_text())["wall_s"]
+    trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
+    (cache / "config.json").write_text(config.to_json())
+    start = time.perf_counter()
+    trainer.pretrain()
+    wall = time.perf_counter() - start
+    timing.write_text(json.dumps({"wall_s": wall}))
+    return path, wall
+
+
+def run_one(pair, row, seed, steps, cache):
+    """Train and evaluate one (pair, row, seed); return the result that gets stored."""
+    settings, _ = PAIRS[pair]
+    pre, fine = steps
+    config = Config(seed=seed, pretrain_steps=pre, finetune_steps=fine,
+                    vanilla_vae=row == "vanilla", **settings)
+    run_dir = Path(cache) / row / f"seed{seed}"
+    shutil.rmtree(run_dir, ignore_errors=True)        # an interrupted attempt starts over
+    run_dir.mkdir(parents=True)
+    result = {"pair": pair, "row": row, "label": ROWS[row][0], "seed": seed,
+              "stage1_steps": pre, "complex_steps": fine, "episodes": EPISODES}
+    if row == "scratch":
+        complex_id = resolve(config.scenario, config.simple_env, config.complex_env)[1]
+        config = dataclasses.replace(config, simple_env=complex_id, complex_env=complex_id,
+                                     pretrain_steps=pre + fine)
+        trainer = Trainer(config, run_dir=run_dir)
+        start = time.perf_counter()
+        trainer.pretrain()
+        result.update(stage1_steps=0, complex_steps=pre + fine, wall_s=time.perf_counter() - start)
+        result["curve"] = _curve(run_dir, complex_id)
+    else:
+        stage1_dir = Path(cache) / ("stage1-vanilla" if row == "vanilla" else "stage1") / f"seed{seed}"
+        checkpoint, stage1_wall = _stage1(stage1_dir, config)
+        result["stage1_wall_s"] = stage1_wall
+        if row == "zero-shot":
+            trainer = Trainer.load(checkpoint)
+            result["wall_s"] = stage1_wall
+            result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
+            result["curve"] = _curve(stage1_dir, trainer.complex_id)
+        else:
+            trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides=ROWS[row][1])
+            (run_dir / "config.json").write_text(trainer.config.to_json())
+            start = time.perf_counter()
+            trainer.finetune()
+            result["wall_s"] = time.perf_counter() - start
+            result["curve"] = _curve(run_dir, trainer.complex_id)
+    result["config"] = dataclasses.asdict(trainer.config)
+    result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
+    if row in ("zero-shot", "gbrl"):
+        result["diagnostics"] = diagnose(trainer, EVAL_SEED + 1)
+    result["provenance"] = _provenance()
+    return result
+
+
+# -- the report ---------------------------------------------------------------------------------
+def load_results(results):
+    out = {}
+    for path in sorted(Path(results).glob("*/*/seed*.json")):
+        r = json.loads(path.read_text())
+        out.setdefault(path.parent.parent.name, {}).setdefault(r["row"], []).append(r)
+    return out
+
+
+def _ms(values):
+    values = np.asarray(values, float)
+    return f"{values.mean():.2f} ± {values.std():.2f}"
+
+
+def report(results, figures):
+    """Markdown tables from the stored results, and one learning-curve figure per pair."""
+    lines = []
+    for pair, rows in load_results(results).items():
+        lines += [f"### {pair}", "",
+                  ("| row | success (mean ± sd) | return (mean ± sd) | seeds | complex-scenario steps | "
+                  "wall s per seed (median) |"), "|---|---:|---:|---:|---:|---:|"]
+        for name in ROWS:
+            if name not in rows:
+                continue
+            rs = rows[name]
+            lines.append(f"| {ROWS[name][0]} | {_ms([r['complex']['success'] for r in rs])} | "
+                         f"{_ms([r['complex']['return'] for r in rs])} | {len(rs)} | "
+                         f"{rs[0]['complex_steps']} | {np.median([r['wall_s'] for r in rs]):.0f} |")
+        if "zero-shot" in rows:
+            lines.append(f"\nstage 1 policy in the simple scenario: success "
+                         f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
+        lines += _target_lines(rows) + _diagnostic_lines(rows) + [""]
+        _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
+        lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
+    return "\n".join(lines)
+
+
+def _target_lines(rows):
+    if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
+        return []
+    success = {k: np.array([r["complex"]["success"] for r in rows[k]]) for k in rows}
+    g, w, z = success["gbrl"], success["reward"], success["zero-shot"]
+    ratio = g.mean() / w.mean() if w.mean() > 0 else float("nan")
+    spread = max(g.std(), z.std())
+    out = [(f"\ntarget checks: GBRL / with-reward success = {ratio:.2f} (target >= 0.90); "
+           f"GBRL - zero-shot = {g.mean() - z.mean():+.2f} against a seed spread of {spread:.2f}")]
+    for name in ("knn", "kmeans", "dbscan", "vanilla"):
+        if name in success:
+            out.append(f"; GBRL - {name} = {g.mean() - success[name].mean():+.2f}")
+    return ["".join(out)]
+
+
+def _diagnostic_lines(rows):
+    out = []
+    for name in ("zero-shot", "gbrl"):
+        diags = [r["diagnostics"] for r in rows.get(name, []) if "diagnostics" in r]
+        if not diags:
+            continue
+        when = "stage 1's balls (before stage 2)" if name == "zero-shot" else "after GBRL's stage 2"
+        out += ["", (f"diagnostics, {when}, {len(diags)} seeds, {diags[0]['probe_transitions']}+ probe "
+                "transitions each (R^2: 1 perfect, 0 = predicting the mean):"), "",
+                "| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat |",
+                "|---|---:|---:|---:|---:|"]
+        for scope in SCOPES:
+            if scope in diags[0]:
+                d = [x[scope] for x in diags]
+                out.append(f"| balls, scope {scope} | {_ms([x['r_hat_r2'] for x in d])} | "
+                           f"{_ms([x['r_hat_mae'] for x in d])} | {_ms([x['q_hat_r2'] for x in d])} | "
+                           f"{_ms([x['q_hat_bias'] for x in d])} |")
+        out.append(f"| the agent's critic Q(s, a) | | | {_ms([x['critic']['q_r2'] for x in diags])} | "
+                   f"{_ms([x['critic']['q_bias'] for x in diags])} |")
+    return out
+
+
+def _figure(pair, rows, path):
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    zero = np.mean([r["complex"]["success"] for r in rows.get("zero-shot", [])] or [np.nan])
+    for name, rs in rows.items():
+        if name == "zero-shot" or not rs[0]["curve"]:
+            continue
+        steps = np.array([p[0] for p in rs[0]["curve"]])
+        success = np.array([[p[1] for p in r["curve"]] for r in rs if len(r["curve"]) == len(steps)])
+        if name != "scratch":
+            steps, success = np.r_[0, steps], np.c_[np.full(len(success), zero), success]
+        mean, sd = success.mean(0), success.std(0)
+        ax.plot(steps, mean, marker="o", ms=3, label=f"{name} ({len(success)} seeds)")
+        ax.fill_between(steps, mean - sd, mean + sd, alpha=0.15)
+    if np.isfinite(zero):
+        ax.axhline(zero, color="grey", ls="--", lw=1, label="zero-shot")
+    ax.set_xlabel("steps in the complex scenario")
+    ax.set_ylabel("greedy success rate (10 episodes)")
+    ax.set_title(pair)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    parser.add_argument("--pairs", nargs="+", choices=sorted(PAIRS), default=["gridmaze-td3"])
+    parser.add_argument("--rows", nargs="+", choices=list(ROWS), default=list(DEFAULT_ROWS))
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--pretrain-steps", type=int, help="steps of stage 1 (default: the pair's)")
+    parser.add_argument("--finetune-steps", type=int, help="steps of stage 2 (default: the pair's)")
+    parser.add_argument("--results", type=Path, default=HERE / "results")
+    parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer",
+                        help="stage 1 checkpoints and run directories (not committed)")
+    parser.add_argument("--report", action="store_true", help="only build the tables and figures")
+    parser.add_argument("--quick", action="store_true", help="1 seed, 2000 + 2000 steps, temporary dirs")
+    args = parser.parse_args()
+    figures = HERE / "figures"
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.quick:
+            args.results, args.cache, figures = Path(tmp) / "results", Path(tmp) / "cache", Path(tmp)
+            args.seeds, args.pretrain_steps, args.finetune_steps = 1, 2000, 2000
+        for pair in [] if args.report else args.pairs:
+            default = PAIRS[pair][1]
+            steps = (args.pretrain_steps or default, args.finetune_steps or default)
+            tag = f"{pair}_{steps[0] // 1000}k+{steps[1] // 1000}k"
+            for row in args.rows:
+                for seed in range(args.seeds):
+                    path = args.results / tag / row / f"seed{seed}.json"
+                    if path.exists():
+                        continue
+                    result = run_one(pair, row, seed, steps, args.cache / tag)
+                    _write(path, result)
+                    print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
+                          f"({result['wall_s']:.0f} s)", flush=True)
+        print(report(args.results, figures))
+
+
+if __name__ == "__main__":
+    main()
