@@ -152,6 +152,17 @@ def _provenance():
             "date": time.strftime("%Y-%m-%d")}
 
 
+class _Clock:
+    """Wall and CPU seconds since creation. CPU time (all threads of this process) is the one to
+    compare: the wall time also counts whatever else the machine ran or a paused process."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def read(self):
+        return {"wall_s": time.perf_counter() - self.wall, "cpu_s": time.process_time() - self.cpu}
+
+
 def _write(path, result):
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -160,18 +171,17 @@ def _write(path, result):
 
 
 def _stage1(cache, config):
-    """The finished stage 1 checkpoint in ``cache`` (resumed or run when missing), and its wall time."""
+    """The finished stage 1 checkpoint in ``cache`` (resumed or run when missing), and its times."""
     cache.mkdir(parents=True, exist_ok=True)
     path, timing = cache / CHECKPOINT, cache / "stage1_wall_s.json"
     if path.exists() and timing.exists():
-        return path, json.loads(timing.read_text())["wall_s"]
+        return path, json.loads(timing.read_text())
     trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
     (cache / "config.json").write_text(config.to_json())
-    start = time.perf_counter()
+    clock = _Clock()
     trainer.pretrain()
-    wall = time.perf_counter() - start
-    timing.write_text(json.dumps({"wall_s": wall}))
-    return path, wall
+    timing.write_text(json.dumps(clock.read()))
+    return path, json.loads(timing.read_text())
 
 
 def run_one(pair, row, seed, steps, cache):
@@ -190,25 +200,25 @@ def run_one(pair, row, seed, steps, cache):
         config = dataclasses.replace(config, simple_env=complex_id, complex_env=complex_id,
                                      pretrain_steps=pre + fine)
         trainer = Trainer(config, run_dir=run_dir)
-        start = time.perf_counter()
+        clock = _Clock()
         trainer.pretrain()
-        result.update(stage1_steps=0, complex_steps=pre + fine, wall_s=time.perf_counter() - start)
+        result.update(stage1_steps=0, complex_steps=pre + fine, **clock.read())
         result["curve"] = _curve(run_dir, complex_id)
     else:
         stage1_dir = Path(cache) / ("stage1-vanilla" if row == "vanilla" else "stage1") / f"seed{seed}"
-        checkpoint, stage1_wall = _stage1(stage1_dir, config)
-        result["stage1_wall_s"] = stage1_wall
+        checkpoint, stage1_time = _stage1(stage1_dir, config)
+        result["stage1"] = stage1_time
         if row == "zero-shot":
             trainer = Trainer.load(checkpoint)
-            result["wall_s"] = stage1_wall
+            result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1_dir, trainer.complex_id)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides=ROWS[row][1])
             (run_dir / "config.json").write_text(trainer.config.to_json())
-            start = time.perf_counter()
+            clock = _Clock()
             trainer.finetune()
-            result["wall_s"] = time.perf_counter() - start
+            result.update(clock.read())
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
@@ -238,14 +248,14 @@ def report(results, figures):
     for pair, rows in load_results(results).items():
         lines += [f"### {pair}", "",
                   ("| row | success (mean ± sd) | return (mean ± sd) | seeds | complex-scenario steps | "
-                  "wall s per seed (median) |"), "|---|---:|---:|---:|---:|---:|"]
+                  "CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|"]
         for name in ROWS:
             if name not in rows:
                 continue
             rs = rows[name]
             lines.append(f"| {ROWS[name][0]} | {_ms([r['complex']['success'] for r in rs])} | "
                          f"{_ms([r['complex']['return'] for r in rs])} | {len(rs)} | "
-                         f"{rs[0]['complex_steps']} | {np.median([r['wall_s'] for r in rs]):.0f} |")
+                         f"{rs[0]['complex_steps']} | {np.median([r['cpu_s'] for r in rs]):.0f} |")
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
@@ -349,7 +359,7 @@ def main():
                     result = run_one(pair, row, seed, steps, args.cache / tag)
                     _write(path, result)
                     print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
-                          f"({result['wall_s']:.0f} s)", flush=True)
+                          f"({result['cpu_s']:.0f} CPU s)", flush=True)
         print(report(args.results, figures))
 
 
