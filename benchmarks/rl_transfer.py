@@ -13,7 +13,7 @@ the simple scenario and is cached; every row then starts from that checkpoint, e
     gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
 
 Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<row>/seed<N>.json
-as soon as it finishes, with its config, wall time, learning curve, git commit and, for the
+as soon as it finishes, with its config, wall and CPU time, learning curve, git commit and, for the
 zero-shot and gbrl rows, the diagnostics: the error of r_hat against the complex scenario's
 true reward and of Q_hat against Monte-Carlo returns, per approximation scope (the true reward is
 read there for diagnosis only). Stored results are skipped, so the grid completes across
@@ -173,7 +173,7 @@ def _write(path, result):
 def _stage1(cache, config):
     """The finished stage 1 checkpoint in ``cache`` (resumed or run when missing), and its times."""
     cache.mkdir(parents=True, exist_ok=True)
-    path, timing = cache / CHECKPOINT, cache / "stage1_wall_s.json"
+    path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
     if path.exists() and timing.exists():
         return path, json.loads(timing.read_text())
     trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
