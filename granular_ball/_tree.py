@@ -25,6 +25,28 @@ def subtree_max(left, right, leaf_value):
 
 
 @njit(cache=True)
+def subtree_min(left, right, leaf_value):
+    """For each node, the smallest ``leaf_value`` over the leaves below it."""
+    out = leaf_value.copy()
+    for t in range(left.shape[0] - 1, -1, -1):
+        if left[t] >= 0:
+            out[t] = min(out[left[t]], out[right[t]])
+    return out
+
+
+@njit(cache=True)
+def subtree_ball_range(left, right, t_ball):
+    """For each node, the ids ``first:stop`` of the balls below it (ball ids follow the rows)."""
+    first = t_ball.copy()
+    stop = t_ball + 1
+    for t in range(left.shape[0] - 1, -1, -1):
+        if left[t] >= 0:
+            first[t] = first[left[t]]
+            stop[t] = stop[right[t]]
+    return first, stop
+
+
+@njit(cache=True)
 def subtree_common(left, right, leaf_value):
     """For each node, the value its leaves share, or -1 where they differ."""
     out = leaf_value.copy()

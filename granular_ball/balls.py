@@ -1,5 +1,6 @@
 """GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
 
+import numba
 import numpy as np
 
 from . import _merge, _split, _tree
@@ -108,16 +109,24 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     return GranularBalls(points, order, offsets, radius[leaves], left, right, center, bound, tree_ball)
 
 
-def merge_overlapping(balls, radius_scale=1.0):
+def merge_overlapping(balls, radius_scale=1.0, workers=None):
     """Cluster of each ball by Eq. 14, as connected components, with every radius multiplied
-    by ``radius_scale`` (1: the paper)."""
-    radii = balls.radii * radius_scale
-    pairs, dists = _merge.candidate_pairs(
-        balls.tree_left, balls.tree_right, balls.tree_center, balls.tree_center_bound,
-        balls.tree_max_u * radius_scale, balls.tree_ball, balls.centers, radii, balls.tree_depth)
-    x = _merge.overlap_counts(balls.n_balls, pairs, dists, radii)
-    joined = _merge.paper_join(pairs, dists, radii, x)
-    return _merge.components(balls.n_balls, pairs, joined)
+    by ``radius_scale`` (1: the paper). The balls are dealt to ``workers`` parallel walks
+    (default: numba's thread count); the result does not depend on how many."""
+    b = balls
+    workers = numba.get_num_threads() if workers is None else int(workers)
+    radii = b.radii * radius_scale
+    min_u = _tree.subtree_min(b.tree_left, b.tree_right, b._on_leaves(radii, np.inf))
+    max_u = b.tree_max_u * radius_scale
+    first, stop = _tree.subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
+    tree = (b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, min_u, max_u)
+    x = _merge.overlap_counts(*tree, first, stop, b.tree_ball, b.centers, radii, b.tree_depth,
+                              workers)
+    x_on_leaves = b._on_leaves(x, 0)
+    return _merge.join_components(
+        *tree, _tree.subtree_min(b.tree_left, b.tree_right, x_on_leaves),
+        _tree.subtree_max(b.tree_left, b.tree_right, x_on_leaves), first, stop, b.tree_ball,
+        b.centers, radii, x, b.tree_depth, workers)
 
 
 def extent_scale(n_features):

@@ -5,6 +5,7 @@ import pytest
 
 import reference as ref
 from granular_ball import GranularBallClustering, GranularBallRegressor
+from granular_ball.balls import merge_overlapping
 from granular_ball.regression import similarity_weights
 from helpers import ball_sets, canonical, same_partition
 
@@ -67,6 +68,24 @@ def test_merge_matches_reference(kind, n, d, eta, merge):
     assert gbc.n_clusters_ == len(set(expected.tolist()))
     for b in range(balls.n_balls):
         assert (gbc.labels_[balls.members(b)] == balls.ball_labels[b]).all()
+
+
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.0, 4.0])
+@pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 10), ("normal", 3000, 16, 10),
+                                          ("duplicates", 2000, 3, 2), ("uniform", 3000, 2, 5)])
+def test_merge_of_wide_balls_matches_reference(kind, n, d, eta, scale):
+    """Wide balls (many dimensions, scaled radii) make the merge decide whole subtrees at once."""
+    balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=5)).balls_
+    expected = ref.merge(balls.centers, balls.radii, scale)
+    assert same_partition(merge_overlapping(balls, scale), expected)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.5])
+def test_merge_does_not_depend_on_the_number_of_workers(scale):
+    balls = GranularBallClustering().fit(random_data("blobs", 3000, 8, seed=6)).balls_
+    one = merge_overlapping(balls, scale, workers=1)
+    for workers in (2, 3, 7):
+        np.testing.assert_array_equal(merge_overlapping(balls, scale, workers=workers), one)
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
