@@ -10,7 +10,7 @@ Statistics are accumulated in float64 whatever the dtype of ``Xw``.
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # Readings of "GB stops splitting when its capacity < eta after splitting" (DESIGN.md rule 4).
 CAPACITY_REJECT = 0  # a split that leaves a child under min_capacity is undone
@@ -160,11 +160,70 @@ def _grow_2d(a, size):
 
 
 @njit(cache=True)
+def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
+                split_test, split_iterations, c1_out, c2_out):
+    """Try to split the node over rows ``[lo, hi)``; its rows are partitioned in place either way.
+
+    Returns (accepted, mid, u1, b1, f1, u2, b2, f2); the children's centres go to ``c1_out`` and
+    ``c2_out``.
+    """
+    m = hi - lo
+    if m < max(min_capacity, 2) or bound == 0.0:
+        return False, lo, 0.0, 0.0, lo, 0.0, 0.0, lo
+    s1, s2 = paper_seeds(Xw, lo, hi, center, far)
+    s1, s2 = refine_seeds(Xw, lo, hi, s1, s2, split_iterations)
+    mid, c1, c2 = two_way_partition(Xw, order, lo, hi, s1, s2)
+    n1 = mid - lo
+    n2 = hi - mid
+    if n1 == 0 or n2 == 0:
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
+    if capacity_mode == CAPACITY_REJECT and (n1 < min_capacity or n2 < min_capacity):
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
+    u1, b1, f1 = range_stats(Xw, lo, mid, c1)
+    u2, b2, f2 = range_stats(Xw, mid, hi, c2)
+    if split_test == SPLIT_TEST_DM and not (radius > (n1 * u1 + n2 * u2) / m):
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
+    c1_out[:] = c1
+    c2_out[:] = c2
+    return True, mid, u1, b1, f1, u2, b2, f2
+
+
+@njit(cache=True, parallel=True)
+def _split_level(Xw, order, frontier, lo, hi, center, radius, bound, far, min_capacity,
+                 capacity_mode, split_test, split_iterations):
+    """Try to split every node of ``frontier`` (disjoint row ranges), in parallel."""
+    width = frontier.shape[0]
+    d = Xw.shape[1]
+    accepted = np.zeros(width, dtype=np.bool_)
+    mids = np.empty(width, dtype=np.int64)
+    stats = np.empty((width, 4))            # u1, b1, u2, b2
+    fars = np.empty((width, 2), dtype=np.int64)
+    c1s = np.empty((width, d))
+    c2s = np.empty((width, d))
+    for f in prange(width):
+        a = frontier[f]
+        ok, mid, u1, b1, f1, u2, b2, f2 = _split_node(
+            Xw, order, lo[a], hi[a], center[a], radius[a], bound[a], far[a], min_capacity,
+            capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
+        accepted[f] = ok
+        mids[f] = mid
+        stats[f, 0] = u1
+        stats[f, 1] = b1
+        stats[f, 2] = u2
+        stats[f, 3] = b2
+        fars[f, 0] = f1
+        fars[f, 1] = f2
+    return accepted, mids, stats, fars, c1s, c2s
+
+
+@njit(cache=True)
 def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test, split_iterations):
     """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
 
     A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
-    them (0: the paper's split).
+    them (0: the paper's split). The nodes of a level hold disjoint row ranges, so they are
+    split in parallel; the new nodes are then numbered in the level's order, so the tree does
+    not depend on the thread count.
 
     ``Xw`` (n, d) and ``order`` (n,) are permuted in place. A node may split when it holds at
     least ``max(min_capacity, 2)`` rows and its rows are not all identical. Returns the tree as
@@ -187,65 +246,47 @@ def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test, split_i
     center[0] = range_mean(Xw, 0, n)
     radius[0], bound[0], far[0] = range_stats(Xw, 0, n, center[0])
     n_nodes = 1
-    min_split = max(min_capacity, 2)
 
     frontier = np.zeros(1, dtype=np.int64)
     while frontier.shape[0] > 0:
-        next_frontier = np.empty(2 * frontier.shape[0], dtype=np.int64)
-        n_next = 0
-        for f in range(frontier.shape[0]):
-            a = frontier[f]
-            a_lo = lo[a]
-            a_hi = hi[a]
-            m = a_hi - a_lo
-            if m < min_split or bound[a] == 0.0:
-                continue
-            s1, s2 = paper_seeds(Xw, a_lo, a_hi, center[a], far[a])
-            s1, s2 = refine_seeds(Xw, a_lo, a_hi, s1, s2, split_iterations)
-            mid, c1, c2 = two_way_partition(Xw, order, a_lo, a_hi, s1, s2)
-            n1 = mid - a_lo
-            n2 = a_hi - mid
-            if n1 == 0 or n2 == 0:
-                continue
-            if capacity_mode == CAPACITY_REJECT and (n1 < min_capacity or n2 < min_capacity):
-                continue
-            u1, b1, f1 = range_stats(Xw, a_lo, mid, c1)
-            u2, b2, f2 = range_stats(Xw, mid, a_hi, c2)
-            if split_test == SPLIT_TEST_DM and not (radius[a] > (n1 * u1 + n2 * u2) / m):
-                continue
-            if n_nodes + 2 > cap:
+        accepted, mids, stats, fars, c1s, c2s = _split_level(
+            Xw, order, frontier, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
+            split_test, split_iterations)
+        width = frontier.shape[0]
+        n_new = 2 * int(accepted.sum())
+        if n_nodes + n_new > cap:
+            while n_nodes + n_new > cap:
                 cap *= 2
-                lo = _grow_1d(lo, cap)
-                hi = _grow_1d(hi, cap)
-                left = _grow_1d(left, cap)
-                right = _grow_1d(right, cap)
-                center = _grow_2d(center, cap)
-                radius = _grow_1d(radius, cap)
-                bound = _grow_1d(bound, cap)
-                far = _grow_1d(far, cap)
-            next_frontier[n_next] = n_nodes
-            next_frontier[n_next + 1] = n_nodes + 1
-            n_next += 2
-            lo[n_nodes] = a_lo
-            hi[n_nodes] = mid
-            lo[n_nodes + 1] = mid
-            hi[n_nodes + 1] = a_hi
-            center[n_nodes] = c1
-            center[n_nodes + 1] = c2
-            radius[n_nodes] = u1
-            radius[n_nodes + 1] = u2
-            bound[n_nodes] = b1
-            bound[n_nodes + 1] = b2
-            far[n_nodes] = f1
-            far[n_nodes + 1] = f2
-            left[n_nodes] = -1
-            left[n_nodes + 1] = -1
-            right[n_nodes] = -1
-            right[n_nodes + 1] = -1
+            lo = _grow_1d(lo, cap)
+            hi = _grow_1d(hi, cap)
+            left = _grow_1d(left, cap)
+            right = _grow_1d(right, cap)
+            center = _grow_2d(center, cap)
+            radius = _grow_1d(radius, cap)
+            bound = _grow_1d(bound, cap)
+            far = _grow_1d(far, cap)
+        next_frontier = np.empty(n_new, dtype=np.int64)
+        n_next = 0
+        for f in range(width):
+            if not accepted[f]:
+                continue
+            a = frontier[f]
+            for side in range(2):
+                t = n_nodes + side
+                next_frontier[n_next + side] = t
+                lo[t] = lo[a] if side == 0 else mids[f]
+                hi[t] = mids[f] if side == 0 else hi[a]
+                center[t] = c1s[f] if side == 0 else c2s[f]
+                radius[t] = stats[f, 2 * side]
+                bound[t] = stats[f, 2 * side + 1]
+                far[t] = fars[f, side]
+                left[t] = -1
+                right[t] = -1
             left[a] = n_nodes
             right[a] = n_nodes + 1
             n_nodes += 2
-        frontier = next_frontier[:n_next].copy()
+            n_next += 2
+        frontier = next_frontier
     return (
         lo[:n_nodes].copy(),
         hi[:n_nodes].copy(),
