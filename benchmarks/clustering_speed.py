@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -28,8 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_md import replace_section
+
 HERE = Path(__file__).resolve().parent
-MARKERS = ("<!-- clustering_speed:begin -->", "<!-- clustering_speed:end -->")
 METHODS = ("GB", "KMeans", "MiniBatchKMeans", "BisectingKMeans", "DBSCAN", "HDBSCAN", "NumPy reference")
 STARTUP_S = 5        # a fit's subprocess is stopped after cap + this (imports, loading the data)
 PASSES_PER_LEVEL = 7  # z2 search, 3 refinements, partition, two child statistics (_split.py)
@@ -107,14 +110,25 @@ def worker(method, data_path, n_balls):
                       "extra_bytes": max(peak - before, 0), "balls": balls}))
 
 
+def _limit_memory():
+    """In a fit's process: address space capped at 70% of the machine's memory, so that a peer
+    that needs more fails with MemoryError instead of waking the kernel's OOM killer."""
+    limit = int(0.7 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+
 def run_fit(method, data_path, n_balls, cap):
     cmd = [sys.executable, __file__, "--worker", method, str(data_path), str(n_balls or 0)]
     try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=cap, check=True)
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=cap, check=True,
+                             preexec_fn=_limit_memory)
     except subprocess.TimeoutExpired:
         return None
     except subprocess.CalledProcessError as err:
-        return {"error": err.stderr.strip().splitlines()[-1]}
+        lines = err.stderr.strip().splitlines()
+        memory = err.returncode == -9 or any("MemoryError" in line or "Unable to allocate" in line
+                                             for line in lines)
+        return {"error": "out of memory" if memory else (lines[-1] if lines else f"exit {err.returncode}")}
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -215,7 +229,7 @@ def measure(args):
                         out["fits"][key] = {"skipped": True}
                         continue
                     result = run_fit(method, path, n_balls, cap + STARTUP_S)
-                    if result is None or result.get("time", 0) > cap:
+                    if result is None or "error" in result or result.get("time", 0) > cap:
                         stopped.add(method)
                     if result is None:
                         result = {"timeout": True}
@@ -240,7 +254,7 @@ def _fmt_time(r):
     if r.get("timeout"):
         return "> cap"
     if "error" in r:
-        return "error"
+        return r["error"] if r["error"] == "out of memory" else "error"
     return f"{r['time']:.3g}"
 
 
@@ -250,7 +264,8 @@ def report(res):
     cap = res["cap_s"]
     lines = [f"Machine: {res['machine']}; {res['versions']}; threads {res['threads']}; run on {res['date']}.",
              (f"Time cap per fit {cap} s (its process is stopped after {cap + STARTUP_S} s: '> cap'; a method "
-             "past the cap is skipped at larger n of that width). Peak memory is the resident set above what the process held "
+             "past the cap or out of memory (address space capped at 70% of RAM) is skipped at larger n "
+             "of that width). Peak memory is the resident set above what the process held "
              "before the fit (the data already loaded), over the input's size."), ""]
     slopes = {}
     for d in dims:
@@ -362,18 +377,6 @@ def plot(slopes, path):
     fig.savefig(path, dpi=110)
 
 
-def write_results(text, path=HERE / "RESULTS.md"):
-    """Replace the part of RESULTS.md between the markers (append it when they are missing)."""
-    old = path.read_text()
-    block = f"{MARKERS[0]}\n{text}\n{MARKERS[1]}"
-    if MARKERS[0] in old and MARKERS[1] in old:
-        head, rest = old.split(MARKERS[0], 1)
-        new = head + block + rest.split(MARKERS[1], 1)[1]
-    else:
-        new = old.rstrip() + "\n\n## Clustering speed and scaling: `python benchmarks/clustering_speed.py`\n\n" + block + "\n"
-    path.write_text(new)
-
-
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
         return worker(sys.argv[2], sys.argv[3], int(sys.argv[4]) or None)
@@ -389,7 +392,8 @@ def main():
     print(text)
     plot(slopes, HERE / "figures" / ("fit_time_scaling_quick.png" if args.quick else "fit_time_scaling.png"))
     if not args.no_write and not args.quick:
-        write_results(text)
+        replace_section("clustering_speed", "Clustering speed and scaling: `python benchmarks/clustering_speed.py`",
+                        text)
 
 
 if __name__ == "__main__":

@@ -1,15 +1,20 @@
 """The quality suite: labelled data sets, each (name, X, y), standardised where the task says."""
 
 import numpy as np
-from sklearn.datasets import (load_digits, load_iris, load_wine, make_blobs, make_circles,
-                              make_moons)
+from sklearn.datasets import (
+    load_digits,
+    load_iris,
+    load_wine,
+    make_blobs,
+    make_circles,
+    make_moons,
+)
 from sklearn.preprocessing import StandardScaler
 
 
 def quality_suite(seed=0):
     """Well-separated, touching, unequal-variance and anisotropic blobs, moons, circles, and
     iris, wine and digits (standardised)."""
-    rng = np.random.default_rng(seed)
     out = []
     X, y = make_blobs(1500, centers=4, cluster_std=0.5, center_box=(-10, 10), random_state=seed)
     out.append(("blobs_separated", X, y))
@@ -27,5 +32,4 @@ def quality_suite(seed=0):
     for name, loader in (("iris", load_iris), ("wine", load_wine), ("digits", load_digits)):
         X, y = loader(return_X_y=True)
         out.append((name, StandardScaler().fit_transform(X), y))
-    del rng
     return out

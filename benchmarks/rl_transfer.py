@@ -21,6 +21,7 @@ sessions; the tables and figures are built from the stored files alone.
 
     python benchmarks/rl_transfer.py --pairs gridmaze-td3 --seeds 5     # run what is missing, report
     python benchmarks/rl_transfer.py --report                           # tables + figures only
+                                                     # (and into RESULTS.md unless --no-write)
     python benchmarks/rl_transfer.py --quick                            # tiny budgets, temporary dir
     python benchmarks/rl_transfer.py --pairs pointmaze-td3 --pretrain-steps 1000000 \\
         --finetune-steps 5000000                                          # the paper's budget
@@ -35,11 +36,15 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_md import replace_section
 
 from gbrl_adapter import Config, Trainer, evaluate, make_env
 from gbrl_adapter.plots import _pyplot
@@ -341,6 +346,7 @@ def main():
                         help="stage 1 checkpoints and run directories (not committed)")
     parser.add_argument("--report", action="store_true", help="only build the tables and figures")
     parser.add_argument("--quick", action="store_true", help="1 seed, 2000 + 2000 steps, temporary dirs")
+    parser.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     args = parser.parse_args()
     figures = HERE / "figures"
     with tempfile.TemporaryDirectory() as tmp:
@@ -360,7 +366,11 @@ def main():
                     _write(path, result)
                     print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
                           f"({result['cpu_s']:.0f} CPU s)", flush=True)
-        print(report(args.results, figures))
+        text = report(args.results, figures)
+        print(text)
+        if not (args.quick or args.no_write):
+            replace_section("rl_transfer", "GBRL transfer against the paper's baselines: "
+                            "`python benchmarks/rl_transfer.py`", text)
 
 
 if __name__ == "__main__":
