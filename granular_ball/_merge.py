@@ -5,163 +5,211 @@ omega_ij = min(u_i, u_j) / min(x_i, x_j); balls i and j join one cluster when ga
 Clusters are the connected components of that relation (union-find), evaluated once on the fine
 balls, which are kept.
 
-No list of pairs is built: in a few dimensions a ball overlaps a fixed number of others, but in
-8 or more a ball of a Gaussian blob is nearly as wide as the blob and overlaps most of its balls,
-so the pairs grow as M^2 (1.7 million for the 5886 balls of 1e5 x 8 blobs, 13.5 million for the
-17836 of 3e5 x 8). Each ball walks the split tree instead. A node bounds the centres below it
-(``t_bound``, the sphere around them), their radii and their x; a node where the bounds decide
-every pair with the ball at once is counted (x) or joined (a union with the node) as a whole,
-and only undecided nodes are opened. (A dual-tree walk over pairs of nodes was 5x slower on
-1e6 x 8 blobs: in 8 dimensions the spheres of two nodes together are too loose to decide.) A bulk
-decision is taken only when it holds by more than ``_SLACK`` relative to the magnitudes, so
-rounding never makes it differ from the pairwise test that pairs of leaves apply.
+Every overlapping pair joins (gap < 0 < omega), whatever x is; x only decides the pairs with
+0 <= gap < min(u_i, u_j), and only those whose balls the overlaps have not already connected. So
+a first walk joins the overlapping pairs, a second finds the near pairs between the components
+so formed (few: it skips every subtree inside the ball's own component), and x is counted only
+for their balls.
+
+No list of all pairs is built: in a few dimensions a ball overlaps a fixed number of others, but
+in 8 or more a ball of a Gaussian blob is nearly as wide as the blob and overlaps most of its
+balls, so the pairs grow as M^2 (1.7 million for the 5886 balls of 1e5 x 8 blobs, 13.5 million
+for the 17836 of 3e5 x 8). Each ball walks the split tree instead. A node bounds the centres
+below it (``t_bound``, the sphere around them) and their radii; a node where the bounds decide
+every pair with the ball at once is joined (a union with the node) or counted as a whole, a
+subtree already in the ball's component is skipped, and only undecided nodes are opened. (A
+dual-tree walk over pairs of nodes was 5x slower on 1e6 x 8 blobs: in 8 dimensions the spheres
+of two nodes together are too loose to decide.) A bulk decision is taken only when it holds by
+more than ``_SLACK`` relative to the magnitudes, so rounding never makes it differ from the
+pairwise test that the leaves apply. The walks take the balls in ``workers`` interleaved parts
+(one per thread, numba kernels that release the GIL); the result does not depend on how many.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ._tree import _dist
 
 _SLACK = 1e-9
 
 
-@njit(cache=True, parallel=True)
-def overlap_counts(left, right, t_center, t_bound, t_min_u, t_max_u, first, stop, t_ball, b_center,
-                   b_radius, depth, workers):
-    """x_i of Eq. 14: the number of other balls that ball i overlaps (gap < 0), at least 1.
+@njit(cache=True, nogil=True)
+def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u, stop, t_ball,
+                 b_center, b_radius, depth):
+    """Balls ``part, part + workers, ...``: join the overlapping pairs (gap < 0) that each forms
+    with balls of larger id.
 
-    ``first[t]:stop[t]`` are the ids of the balls below node t (contiguous, children in order).
-    Each pair is sought once, from its smaller id, and counted for both balls; a node counted
-    as a whole adds one to each ball below it (a pass from the root down). The balls are dealt
-    to ``workers`` (numba's thread count) in turn, each with its own counts, summed at the end.
+    Returns this part's union-find forest over the M balls and T nodes (a node joined with a ball
+    as a whole stands for every ball below it) and the nodes so used. The walk carries a used
+    node down to its descendants and skips a subtree that is already in ball i's component: no
+    pair in it can change the components.
     """
     m = b_center.shape[0]
     n_nodes = left.shape[0]
-    x_part = np.zeros((workers, m), dtype=np.int64)
-    add_part = np.zeros((workers, n_nodes), dtype=np.int64)   # to each ball below the node
-    for w in prange(workers):
-        xw = x_part[w]
-        addw = add_part[w]
-        stack = np.empty(depth + 2, dtype=np.int64)
-        for i in range(w, m, workers):
-            q = b_center[i]
-            u = b_radius[i]
-            top = 0
-            stack[0] = 0
-            while top >= 0:
-                t = stack[top]
-                top -= 1
-                if stop[t] <= i + 1:
-                    continue
-                dc = _dist(q, t_center, t)
-                if left[t] < 0:
-                    j = t_ball[t]
-                    if dc - (u + b_radius[j]) < 0.0:
-                        xw[i] += 1
-                        xw[j] += 1
-                    continue
-                eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
-                if dc - t_bound[t] - (u + t_max_u[t]) > eps:
-                    continue                              # no ball below overlaps i
-                if first[t] > i and dc + t_bound[t] - (u + t_min_u[t]) < -eps:
-                    xw[i] += stop[t] - first[t]           # every ball below overlaps i
-                    addw[t] += 1
-                    continue
-                stack[top + 1] = left[t]
-                stack[top + 2] = right[t]
-                top += 2
-    x = x_part.sum(axis=0)
-    add = add_part.sum(axis=0)
-    for t in range(n_nodes):                              # parents before children
-        if left[t] >= 0:
-            add[left[t]] += add[t]
-            add[right[t]] += add[t]
-        else:
-            x[t_ball[t]] += add[t]
-    return np.maximum(x, 1)
-
-
-@njit(cache=True, parallel=True)
-def join_components(left, right, t_center, t_bound, t_min_u, t_max_u, t_min_x, t_max_x, first,
-                    stop, t_ball, b_center, b_radius, x, depth, workers):
-    """Cluster of each ball: the connected components of Eq. 14's relation, labelled 0.. in
-    order of their smallest ball.
-
-    Each pair is sought once, from its smaller id (a node whose ids are all <= i is skipped).
-    Union-find runs over the M balls and the T tree nodes. A node joined with a ball as a whole
-    stands for every ball below it (one pass from the root down unites them at the end); the
-    walk carries that representative down to the node's descendants, and skips a subtree whose
-    representative is already in ball i's component: no pair in it can change the components.
-    The balls are dealt to ``workers`` in turn, each with its own union-find (its components are
-    parts of the true ones, so its skips are safe); the forests are united at the end.
-    """
-    m = b_center.shape[0]
-    n_nodes = left.shape[0]
-    forests = np.empty((workers, m + n_nodes), dtype=np.int64)
-    used = np.zeros(n_nodes, dtype=np.bool_)        # only ever set to True, by any worker
-    for w in prange(workers):
-        parent = forests[w]
-        for e in range(m + n_nodes):
-            parent[e] = e
-        stack = np.empty(depth + 2, dtype=np.int64)
-        rep = np.empty(depth + 2, dtype=np.int64)   # element standing for the subtree, or -1
-        for i in range(w, m, workers):
-            q = b_center[i]
-            u = b_radius[i]
-            xi = x[i]
-            top = 0
-            stack[0] = 0
-            rep[0] = -1
-            while top >= 0:
-                t = stack[top]
-                r = rep[top]
-                top -= 1
-                if stop[t] <= i + 1:
-                    continue
-                if used[t]:
-                    r = m + t
-                if r >= 0 and _find(parent, r) == _find(parent, i):
-                    continue
-                dc = _dist(q, t_center, t)
-                if left[t] < 0:
-                    j = t_ball[t]
-                    uj = b_radius[j]
-                    if dc - (u + uj) < min(u, uj) / min(xi, x[j]):
-                        _union(parent, i, j)
-                        if r >= 0:
-                            _union(parent, i, r)
-                    continue
-                eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
-                omega_max = min(u, t_max_u[t]) / min(xi, t_min_x[t])
-                if dc - t_bound[t] - (u + t_max_u[t]) - omega_max > eps:
-                    continue                              # no ball below joins i
-                omega_min = min(u, t_min_u[t]) / min(xi, t_max_x[t])
-                if dc + t_bound[t] - (u + t_min_u[t]) - omega_min < -eps:
-                    _union(parent, i, m + t)              # every ball below joins i
+    parent = np.arange(m + n_nodes)
+    used = np.zeros(n_nodes, dtype=np.bool_)
+    stack = np.empty(depth + 2, dtype=np.int64)
+    rep = np.empty(depth + 2, dtype=np.int64)       # element standing for the subtree, or -1
+    for i in range(part, m, workers):
+        q = b_center[i]
+        u = b_radius[i]
+        top = 0
+        stack[0] = 0
+        rep[0] = -1
+        while top >= 0:
+            t = stack[top]
+            r = rep[top]
+            top -= 1
+            if stop[t] <= i + 1:
+                continue
+            if used[t]:
+                r = m + t
+            if r >= 0 and _find(parent, r) == _find(parent, i):
+                continue
+            dc = _dist(q, t_center, t)
+            if left[t] < 0:
+                if dc - (u + b_radius[t_ball[t]]) < 0.0:
+                    _union(parent, i, t_ball[t])
                     if r >= 0:
                         _union(parent, i, r)
-                    used[t] = True
-                    continue
-                stack[top + 1] = left[t]
-                stack[top + 2] = right[t]
-                rep[top + 1] = r
-                rep[top + 2] = r
-                top += 2
-    parent = forests[0]
-    for w in range(1, workers):
-        for e in range(m + n_nodes):
+                continue
+            eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
+            if dc - t_bound[t] - (u + t_max_u[t]) > eps:
+                continue                                  # no ball below overlaps i
+            if dc + t_bound[t] - (u + t_min_u[t]) < -eps:
+                _union(parent, i, m + t)                  # every ball below overlaps i
+                if r >= 0:
+                    _union(parent, i, r)
+                used[t] = True
+                continue
+            stack[top + 1] = left[t]
+            stack[top + 2] = right[t]
+            rep[top + 1] = r
+            rep[top + 2] = r
+            top += 2
+    return parent, used
+
+
+@njit(cache=True, nogil=True)
+def near_walk(part, workers, left, right, t_center, t_bound, t_max_u, stop, t_ball, t_comp, comp,
+              b_center, b_radius, depth):
+    """Balls ``part, part + workers, ...``: the pairs (i, j), j > i, in different components
+    ``comp`` with 0 <= gap < min(u_i, u_j), the only pairs x can still join. ``t_comp[t]`` is
+    the component all balls below node t share (-1 if they differ); such a subtree in ball i's
+    component is skipped. Returns the pairs (K, 2)."""
+    cand = np.empty((16, 2), dtype=np.int64)
+    n_cand = 0
+    stack = np.empty(depth + 2, dtype=np.int64)
+    for i in range(part, b_center.shape[0], workers):
+        q = b_center[i]
+        u = b_radius[i]
+        top = 0
+        stack[0] = 0
+        while top >= 0:
+            t = stack[top]
+            top -= 1
+            if stop[t] <= i + 1 or t_comp[t] == comp[i]:
+                continue
+            dc = _dist(q, t_center, t)
+            if left[t] < 0:
+                j = t_ball[t]
+                uj = b_radius[j]
+                if dc - (u + uj) < min(u, uj):
+                    if n_cand == cand.shape[0]:
+                        grown = np.empty((2 * n_cand, 2), dtype=np.int64)
+                        grown[:n_cand] = cand
+                        cand = grown
+                    cand[n_cand, 0] = i
+                    cand[n_cand, 1] = j
+                    n_cand += 1
+                continue
+            eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
+            if dc - t_bound[t] - (u + t_max_u[t]) - min(u, t_max_u[t]) > eps:
+                continue                                  # no ball below is near i
+            stack[top + 1] = left[t]
+            stack[top + 2] = right[t]
+            top += 2
+    return cand[:n_cand].copy()
+
+
+@njit(cache=True)
+def unite(forests, used, left, right, t_ball, m):
+    """One forest from the parts' forests, with each used node joined to every ball below it."""
+    parent = forests[0].copy()
+    for w in range(1, forests.shape[0]):
+        for e in range(parent.shape[0]):
             _union(parent, e, _find(forests[w], e))
-    for t in range(n_nodes):
+    used = used.copy()
+    for t in range(left.shape[0]):                  # parents before children
         if not used[t]:
             continue
         if left[t] < 0:
             _union(parent, m + t, t_ball[t])
         else:
-            for c in (left[t], right[t]):
-                _union(parent, m + t, m + c)
-                used[c] = True
+            _union(parent, m + t, m + left[t])
+            _union(parent, m + t, m + right[t])
+            used[left[t]] = True
+            used[right[t]] = True
+    return parent
+
+
+@njit(cache=True, nogil=True)
+def count_walk(balls, left, right, t_center, t_bound, t_min_u, t_max_u, first, stop, t_ball,
+               b_center, b_radius, depth):
+    """x of Eq. 14 for each ball in ``balls``: the number of other balls it overlaps, at least 1.
+
+    ``first[t]:stop[t]`` are the ids of the balls below node t (contiguous, children in order).
+    """
+    x = np.empty(balls.shape[0], dtype=np.int64)
+    stack = np.empty(depth + 2, dtype=np.int64)
+    for p in range(balls.shape[0]):
+        i = balls[p]
+        q = b_center[i]
+        u = b_radius[i]
+        count = 0
+        top = 0
+        stack[0] = 0
+        while top >= 0:
+            t = stack[top]
+            top -= 1
+            dc = _dist(q, t_center, t)
+            if left[t] < 0:
+                j = t_ball[t]
+                if j != i and dc - (u + b_radius[j]) < 0.0:
+                    count += 1
+                continue
+            eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
+            if dc - t_bound[t] - (u + t_max_u[t]) > eps:
+                continue                                  # no ball below overlaps i
+            if dc + t_bound[t] - (u + t_min_u[t]) < -eps:
+                count += stop[t] - first[t]               # every ball below overlaps i
+                if first[t] <= i < stop[t]:
+                    count -= 1
+                continue
+            stack[top + 1] = left[t]
+            stack[top + 2] = right[t]
+            top += 2
+        x[p] = max(count, 1)
+    return x
+
+
+@njit(cache=True)
+def join_candidates(parent, cand, x, b_center, b_radius):
+    """Eq. 14 on the candidate pairs: join when gap_ij < min(u_i, u_j) / min(x_i, x_j)."""
+    for p in range(cand.shape[0]):
+        i = cand[p, 0]
+        j = cand[p, 1]
+        ui = b_radius[i]
+        uj = b_radius[j]
+        if _dist(b_center[i], b_center, j) - (ui + uj) < min(ui, uj) / min(x[i], x[j]):
+            _union(parent, i, j)
+
+
+@njit(cache=True)
+def component_labels(parent, m):
+    """Component of each of the M balls, labelled 0.. in order of their smallest ball."""
     labels = np.empty(m, dtype=np.int64)
-    root_label = np.full(m + n_nodes, -1, dtype=np.int64)
+    root_label = np.full(parent.shape[0], -1, dtype=np.int64)
     n_labels = 0
     for i in range(m):
         r = _find(parent, i)
