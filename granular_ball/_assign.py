@@ -1,11 +1,12 @@
 """Numba kernels for new points: distance-radius assignment (Eq. 16) and scoped k nearest rows.
 
-Each query is independent, so the loops run in parallel (``prange``); results do not depend on
-the number of threads.
+Each query is independent: a kernel answers rows ``start:stop`` into the caller's output arrays
+and releases the GIL, so that ``_parallel.run_rows`` can run parts in threads; results do not
+depend on how the rows are cut.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ._tree import knn_in_cluster, nearest_ratio_ball, scan_rows
 
@@ -14,40 +15,36 @@ SCOPE_CLUSTER = 1
 SCOPE_GLOBAL = 2
 
 
-@njit(cache=True, parallel=True)
-def assign_balls(Q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius, depth):
-    """Ball of each row of ``Q``: the smallest |z - c_i| / u_i (Eq. 16)."""
-    n_q = Q.shape[0]
-    out = np.empty(n_q, dtype=np.int64)
-    for i in prange(n_q):
-        stack = np.empty(depth + 2, dtype=np.int64)
+@njit(cache=True, nogil=True)
+def assign_balls(Q, start, stop, out, left, right, t_center, t_center_bound, t_max_u, t_ball,
+                 b_radius, depth):
+    """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
+    (Eq. 16)."""
+    stack = np.empty(depth + 2, dtype=np.int64)
+    for i in range(start, stop):
         q = Q[i].astype(np.float64)
         out[i] = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball,
                                     b_radius, stack)
-    return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def scoped_kneighbors(
-    Q, k, scope, left, right, t_center, t_bound, t_center_bound, t_max_u, t_ball, t_cluster, b_radius,
-    ball_labels, cluster_sizes, offsets, Xs, order, depth,
+    Q, start, stop, dist, idx, scope, left, right, t_center, t_bound, t_center_bound, t_max_u,
+    t_ball, t_cluster, b_radius, ball_labels, cluster_sizes, offsets, Xs, order, depth,
 ):
-    """k nearest training rows of each query within its ball, its cluster, or all rows.
+    """For rows ``start:stop`` of ``Q``: the k nearest training rows within the query's ball, its
+    cluster, or all rows (k = ``dist.shape[1]``).
 
     The query's ball is the one of Eq. 16. The scope widens when it holds fewer than k rows:
     ball -> the ball's cluster -> all rows, so every query gets k neighbours (k <= n).
-    Returns distances (n_q, k) ascending, original row indices (n_q, k), and the balls (n_q,).
+    Writes distances ascending to ``dist`` and original row indices to ``idx``.
     """
-    n_q = Q.shape[0]
-    dist = np.empty((n_q, k))
-    idx = np.empty((n_q, k), dtype=np.int64)
-    balls = np.empty(n_q, dtype=np.int64)
-    for i in prange(n_q):
-        stack = np.empty(depth + 2, dtype=np.int64)
+    k = dist.shape[1]
+    stack = np.empty(depth + 2, dtype=np.int64)
+    for i in range(start, stop):
         q = Q[i].astype(np.float64)
         b = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius,
                                stack)
-        balls[i] = b
         best_d = np.full(k, np.inf)
         best_i = np.full(k, np.iinfo(np.int64).max)
         lab = ball_labels[b]
@@ -61,4 +58,3 @@ def scoped_kneighbors(
             )
         dist[i] = best_d
         idx[i] = best_i
-    return dist, idx, balls

@@ -1,11 +1,10 @@
 """GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numba
 import numpy as np
 
 from . import _merge, _split, _tree
+from ._parallel import run_parts
 
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
@@ -122,34 +121,26 @@ def merge_overlapping(balls, radius_scale=1.0, workers=None):
     max_u = b.tree_max_u * radius_scale
     first, stop = _tree.subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
     tree = (b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, min_u, max_u)
-    parts = _in_threads(workers, lambda w: _merge.overlap_walk(
+    parts = run_parts(workers, lambda w: _merge.overlap_walk(
         w, workers, *tree, stop, b.tree_ball, b.centers, radii, b.tree_depth))
     parent = _merge.unite(np.stack([p[0] for p in parts]), np.logical_or.reduce([p[1] for p in parts]),
                           b.tree_left, b.tree_right, b.tree_ball, b.n_balls)
     comp = _merge.component_labels(parent, b.n_balls)
     t_comp = _tree.subtree_common(b.tree_left, b.tree_right, b._on_leaves(comp, -1))
-    cand = np.concatenate(_in_threads(workers, lambda w: _merge.near_walk(
+    cand = np.concatenate(run_parts(workers, lambda w: _merge.near_walk(
         w, workers, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, max_u, stop,
         b.tree_ball, t_comp, comp, b.centers, radii, b.tree_depth)))
     if cand.shape[0] == 0:
         return comp
     need = np.unique(cand)
     chunks = [np.ascontiguousarray(need[w::workers]) for w in range(workers)]
-    counts = _in_threads(workers, lambda w: _merge.count_walk(
+    counts = run_parts(workers, lambda w: _merge.count_walk(
         chunks[w], *tree, first, stop, b.tree_ball, b.centers, radii, b.tree_depth))
     x = np.ones(b.n_balls, dtype=np.int64)
     for chunk, count in zip(chunks, counts):
         x[chunk] = count
     _merge.join_candidates(parent, cand, x, b.centers, radii)
     return _merge.component_labels(parent, b.n_balls)
-
-
-def _in_threads(workers, task):
-    """``[task(0), ..., task(workers - 1)]``, run in threads (the kernels release the GIL)."""
-    if workers == 1:
-        return [task(0)]
-    with ThreadPoolExecutor(workers) as pool:
-        return list(pool.map(task, range(workers)))
 
 
 def extent_scale(n_features):

@@ -8,6 +8,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _assign
+from ._parallel import run_rows
 from .balls import CAPACITY_MODES, MERGE_RULES, SPLIT_TESTS, split_into_balls
 
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
@@ -111,8 +112,11 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """
         X = self._query(X)
         b = self.balls_
-        return _assign.assign_balls(X, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound,
-                                    b.tree_max_u, b.tree_ball, b.radii, b.tree_depth)
+        out = np.empty(X.shape[0], dtype=np.int64)
+        run_rows(X.shape[0], lambda start, stop: _assign.assign_balls(
+            X, start, stop, out, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound,
+            b.tree_max_u, b.tree_ball, b.radii, b.tree_depth))
+        return out
 
     def predict(self, X):
         """Cluster of each row: the cluster of its ball (Eq. 16).
@@ -166,8 +170,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     def _scoped_kneighbors(self, X, n_neighbors, scope):
         """kneighbors on rows already validated, with arguments already checked."""
         b = self.balls_
-        dist, idx, _ = _assign.scoped_kneighbors(
-            X, int(n_neighbors), SCOPES[scope], b.tree_left, b.tree_right, b.tree_center,
-            b.tree_bound, b.tree_center_bound, b.tree_max_u, b.tree_ball, b.tree_cluster, b.radii,
-            b.ball_labels, b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth)
+        n_q = X.shape[0]
+        dist = np.empty((n_q, int(n_neighbors)))
+        idx = np.empty((n_q, int(n_neighbors)), dtype=np.int64)
+        run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
+            X, start, stop, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
+            b.tree_center, b.tree_bound, b.tree_center_bound, b.tree_max_u, b.tree_ball,
+            b.tree_cluster, b.radii, b.ball_labels, b.cluster_sizes, b.offsets, b.points, b.order,
+            b.tree_depth), min_rows=1024)
         return dist, idx
