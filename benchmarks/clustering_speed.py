@@ -12,8 +12,10 @@ HDBSCAN get n_jobs=-1; cKDTree queries get workers=-1.
     python benchmarks/clustering_speed.py --quick   # n 1e4, 1e5; d 2, 8; under 3 minutes
     python benchmarks/clustering_speed.py           # n 1e4..1e6 (1e7 for GB alone); d 2, 8, 32
 
-The tables go to stdout and, between their markers, into benchmarks/RESULTS.md (``--no-write``
-leaves it alone); the scaling plot to benchmarks/figures/fit_time_scaling.png.
+The measurements go to benchmarks/results/clustering_speed.json, the tables to stdout and,
+between their markers, into benchmarks/RESULTS.md (``--no-write`` leaves it alone), the scaling
+plot to benchmarks/figures/fit_time_scaling.png. ``--report`` rebuilds tables and plot from the
+stored measurements.
 """
 
 import argparse
@@ -338,8 +340,10 @@ def _targets(res):
             ratio = r["time"] / gb6["time"]
             out.append(f"- {method} / GB fit time: {ratio:.2f} (target >= {goal:g}): {'met' if ratio >= goal else 'missed'}")
         else:
-            out.append(f"- {method}: past the {res['cap_s']} s cap, so more than {res['cap_s'] / gb6['time']:.0f}x GB "
-                       f"(target >= {goal:g}): met")
+            bound = res["cap_s"] / gb6["time"]
+            verdict = "met" if bound >= goal else "not settled by this cap"
+            out.append(f"- {method}: past the {res['cap_s']} s cap, so more than {bound:.0f}x GB "
+                       f"(target >= {goal:g}): {verdict}")
     if "time" in gb5:
         g = gb6["time"] / gb5["time"]
         out.append(f"- GB time from 1e5 to 1e6: x{g:.1f} (target <= 13): {'met' if g <= 13 else 'missed'}")
@@ -351,7 +355,7 @@ def _targets(res):
                    f"(target >= 1e6): {'met' if rate >= 1e6 else 'missed'}")
     c = res["compile"]
     out.append(f"- cold compile {c['cold_compile_s']:.1f} s (target < 10): {'met' if c['cold_compile_s'] < 10 else 'missed'}; "
-               f"warm import {c['warm_import_s']:.2f} s (target < 1): {'met' if c['warm_import_s'] < 1 else 'missed'}")
+               f"warm import {c['warm_import_s']:.3f} s (target < 1): {'met' if c['warm_import_s'] < 1 else 'missed'}")
     return out
 
 
@@ -383,11 +387,17 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
+    parser.add_argument("--report", action="store_true",
+                        help="rebuild the tables and plot from the stored results, measure nothing")
     args = parser.parse_args()
-    res = measure(args)
     name = "clustering_speed_quick" if args.quick else "clustering_speed"
-    (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / f"{name}.json").write_text(json.dumps(res, indent=1))
+    stored = HERE / "results" / f"{name}.json"
+    if args.report:
+        res = json.loads(stored.read_text())
+    else:
+        res = measure(args)
+        stored.parent.mkdir(exist_ok=True)
+        stored.write_text(json.dumps(res, indent=1))
     text, slopes = report(res)
     print(text)
     plot(slopes, HERE / "figures" / ("fit_time_scaling_quick.png" if args.quick else "fit_time_scaling.png"))
