@@ -132,6 +132,22 @@ def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
     np.testing.assert_allclose(np.linalg.norm(X[idx] - Q[:, None, :], axis=2), dist, atol=1e-10)
 
 
+@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+def test_queries_in_threads_match_queries_in_one_thread(scope):
+    """Large inputs run in threads over row ranges (_parallel.run_rows); small ones in one
+    thread. Row by row in small slices must give the same answers."""
+    X = random_data("blobs", 3000, 4, seed=8)
+    Q = random_data("blobs", 9000, 4, seed=9) * 1.2
+    gbc = GranularBallClustering().fit(X)
+    whole_ball = gbc.predict_ball(Q)
+    whole_d, whole_i = gbc.kneighbors(Q, 3, scope=scope)
+    parts = [slice(start, start + 500) for start in range(0, len(Q), 500)]
+    np.testing.assert_array_equal(whole_ball, np.concatenate([gbc.predict_ball(Q[p]) for p in parts]))
+    sliced = [gbc.kneighbors(Q[p], 3, scope=scope) for p in parts]
+    np.testing.assert_array_equal(whole_d, np.concatenate([d for d, _ in sliced]))
+    np.testing.assert_array_equal(whole_i, np.concatenate([i for _, i in sliced]))
+
+
 def test_similarity_weights_match_eq1():
     rng = np.random.default_rng(7)
     for k in (1, 2, 5):
