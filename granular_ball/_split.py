@@ -6,11 +6,12 @@ ball, is a contiguous range ``[lo, hi)`` of rows. The split hierarchy is kept as
 bounding spheres (centre = mean, bound = largest distance to the mean); the balls are its leaves.
 The queries of ``_tree.py`` use it as a ball tree, so no second spatial index is built.
 
-Statistics are accumulated in float64 whatever the dtype of ``Xw``.
+Statistics are accumulated in float64 whatever the dtype of ``Xw``. The level-by-level loop
+of Algorithm 2 is ``balls.split_tree``; it runs ``split_nodes`` over a level's nodes in threads.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 # Readings of "GB stops splitting when its capacity < eta after splitting" (DESIGN.md rule 4).
 CAPACITY_REJECT = 0  # a split that leaves a child under min_capacity is undone
@@ -146,20 +147,6 @@ def two_way_partition(Xw, order, lo, hi, s1, s2):
 
 
 @njit(cache=True)
-def _grow_1d(a, size):
-    b = np.empty(size, dtype=a.dtype)
-    b[: a.shape[0]] = a
-    return b
-
-
-@njit(cache=True)
-def _grow_2d(a, size):
-    b = np.empty((size, a.shape[1]), dtype=a.dtype)
-    b[: a.shape[0]] = a
-    return b
-
-
-@njit(cache=True)
 def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
                 split_test, split_iterations, c1_out, c2_out):
     """Try to split the node over rows ``[lo, hi)``; its rows are partitioned in place either way.
@@ -188,22 +175,24 @@ def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, cap
     return True, mid, u1, b1, f1, u2, b2, f2
 
 
-@njit(cache=True, parallel=True)
-def _split_level(Xw, order, frontier, lo, hi, center, radius, bound, far, min_capacity,
-                 capacity_mode, split_test, split_iterations):
-    """Try to split every node of ``frontier`` (disjoint row ranges), in parallel."""
-    width = frontier.shape[0]
+@njit(cache=True, nogil=True)
+def split_nodes(Xw, order, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
+                split_test, split_iterations):
+    """Try to split each of the given nodes (disjoint row ranges ``lo[f]:hi[f]``) in turn.
+
+    Returns per node: accepted, mid, (u1, b1, u2, b2), (f1, f2), and the children's centres.
+    """
+    width = lo.shape[0]
     d = Xw.shape[1]
     accepted = np.zeros(width, dtype=np.bool_)
     mids = np.empty(width, dtype=np.int64)
-    stats = np.empty((width, 4))            # u1, b1, u2, b2
+    stats = np.empty((width, 4))
     fars = np.empty((width, 2), dtype=np.int64)
     c1s = np.empty((width, d))
     c2s = np.empty((width, d))
-    for f in prange(width):
-        a = frontier[f]
+    for f in range(width):
         ok, mid, u1, b1, f1, u2, b2, f2 = _split_node(
-            Xw, order, lo[a], hi[a], center[a], radius[a], bound[a], far[a], min_capacity,
+            Xw, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], min_capacity,
             capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
         accepted[f] = ok
         mids[f] = mid
@@ -214,85 +203,3 @@ def _split_level(Xw, order, frontier, lo, hi, center, radius, bound, far, min_ca
         fars[f, 0] = f1
         fars[f, 1] = f2
     return accepted, mids, stats, fars, c1s, c2s
-
-
-@njit(cache=True)
-def build_split_tree(Xw, order, min_capacity, capacity_mode, split_test, split_iterations):
-    """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
-
-    A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
-    them (0: the paper's split). The nodes of a level hold disjoint row ranges, so they are
-    split in parallel; the new nodes are then numbered in the level's order, so the tree does
-    not depend on the thread count.
-
-    ``Xw`` (n, d) and ``order`` (n,) are permuted in place. A node may split when it holds at
-    least ``max(min_capacity, 2)`` rows and its rows are not all identical. Returns the tree as
-    arrays over its T nodes (parents before children): ``lo``, ``hi``, ``left``, ``right``
-    (-1 for a leaf), ``center`` (T, d), ``radius`` (mean distance), ``bound`` (largest distance).
-    """
-    n, d = Xw.shape
-    cap = 64
-    lo = np.empty(cap, dtype=np.int64)
-    hi = np.empty(cap, dtype=np.int64)
-    left = np.full(cap, -1, dtype=np.int64)
-    right = np.full(cap, -1, dtype=np.int64)
-    center = np.empty((cap, d))
-    radius = np.empty(cap)
-    bound = np.empty(cap)
-    far = np.empty(cap, dtype=np.int64)
-
-    lo[0] = 0
-    hi[0] = n
-    center[0] = range_mean(Xw, 0, n)
-    radius[0], bound[0], far[0] = range_stats(Xw, 0, n, center[0])
-    n_nodes = 1
-
-    frontier = np.zeros(1, dtype=np.int64)
-    while frontier.shape[0] > 0:
-        accepted, mids, stats, fars, c1s, c2s = _split_level(
-            Xw, order, frontier, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
-            split_test, split_iterations)
-        width = frontier.shape[0]
-        n_new = 2 * int(accepted.sum())
-        if n_nodes + n_new > cap:
-            while n_nodes + n_new > cap:
-                cap *= 2
-            lo = _grow_1d(lo, cap)
-            hi = _grow_1d(hi, cap)
-            left = _grow_1d(left, cap)
-            right = _grow_1d(right, cap)
-            center = _grow_2d(center, cap)
-            radius = _grow_1d(radius, cap)
-            bound = _grow_1d(bound, cap)
-            far = _grow_1d(far, cap)
-        next_frontier = np.empty(n_new, dtype=np.int64)
-        n_next = 0
-        for f in range(width):
-            if not accepted[f]:
-                continue
-            a = frontier[f]
-            for side in range(2):
-                t = n_nodes + side
-                next_frontier[n_next + side] = t
-                lo[t] = lo[a] if side == 0 else mids[f]
-                hi[t] = mids[f] if side == 0 else hi[a]
-                center[t] = c1s[f] if side == 0 else c2s[f]
-                radius[t] = stats[f, 2 * side]
-                bound[t] = stats[f, 2 * side + 1]
-                far[t] = fars[f, side]
-                left[t] = -1
-                right[t] = -1
-            left[a] = n_nodes
-            right[a] = n_nodes + 1
-            n_nodes += 2
-            n_next += 2
-        frontier = next_frontier
-    return (
-        lo[:n_nodes].copy(),
-        hi[:n_nodes].copy(),
-        left[:n_nodes].copy(),
-        right[:n_nodes].copy(),
-        center[:n_nodes].copy(),
-        radius[:n_nodes].copy(),
-        bound[:n_nodes].copy(),
-    )

@@ -99,7 +99,7 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     n = X.shape[0]
     points = np.array(X, order="C", copy=True)
     order = np.arange(n, dtype=np.int64)
-    lo, _, left, right, center, radius, bound = _split.build_split_tree(
+    lo, left, right, center, radius, bound = split_tree(
         points, order, int(min_capacity), CAPACITY_MODES[capacity_mode], SPLIT_TESTS[split_test],
         int(split_iterations))
     leaves = np.flatnonzero(left < 0)
@@ -108,6 +108,70 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     tree_ball[leaves] = np.arange(leaves.shape[0])
     offsets = np.append(lo[leaves], n).astype(np.int64)
     return GranularBalls(points, order, offsets, radius[leaves], left, right, center, bound, tree_ball)
+
+
+def split_tree(points, order, min_capacity, capacity_mode, split_test, split_iterations,
+               workers=None):
+    """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
+
+    A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
+    them (0: the paper's split). A node may split when it holds at least
+    ``max(min_capacity, 2)`` rows and its rows are not all identical. The nodes of a level hold
+    disjoint row ranges, so ``workers`` threads split them (default: numba's thread count); new
+    nodes are numbered in the level's order, so the tree does not depend on how many.
+    ``points`` (n, d) and ``order`` (n,) are permuted in place. Returns the tree over its T nodes
+    (parents before children): ``lo``, ``left``, ``right`` (-1 at a leaf), ``center`` (T, d),
+    ``radius`` (mean distance) and ``bound`` (largest distance).
+    """
+    workers = numba.get_num_threads() if workers is None else int(workers)
+    n = points.shape[0]
+    center = _split.range_mean(points, 0, n)
+    u, b, f = _split.range_stats(points, 0, n, center)
+    level = {"lo": np.zeros(1, np.int64), "hi": np.full(1, n, np.int64), "center": center[None],
+             "radius": np.array([u]), "bound": np.array([b]), "far": np.array([f], np.int64)}
+    blocks, n_nodes = [], 1
+    while True:
+        width = level["lo"].shape[0]
+        parts = min(workers, width)
+        chunks = [[np.ascontiguousarray(level[key][w::parts]) for key in _NODE_KEYS]
+                  for w in range(parts)]
+        done = run_parts(parts, lambda w, chunks=chunks: _split.split_nodes(
+            points, order, *chunks[w], min_capacity, capacity_mode, split_test, split_iterations))
+        accepted, mid, stats, fars, c1, c2 = (np.concatenate([r[i] for r in done])[_unstride(width, parts)]
+                                              for i in range(6))
+        left = np.full(width, -1, np.int64)
+        right = np.full(width, -1, np.int64)
+        k = int(accepted.sum())
+        left[accepted] = n_nodes + 2 * np.arange(k)
+        right[accepted] = left[accepted] + 1
+        blocks.append({**level, "left": left, "right": right})
+        if k == 0:
+            break
+        n_nodes += 2 * k
+        level = {"lo": _pairs(level["lo"][accepted], mid[accepted]),
+                 "hi": _pairs(mid[accepted], level["hi"][accepted]),
+                 "center": _pairs(c1[accepted], c2[accepted]),
+                 "radius": _pairs(stats[accepted, 0], stats[accepted, 2]),
+                 "bound": _pairs(stats[accepted, 1], stats[accepted, 3]),
+                 "far": _pairs(fars[accepted, 0], fars[accepted, 1])}
+    return tuple(np.concatenate([blk[key] for blk in blocks])
+                 for key in ("lo", "left", "right", "center", "radius", "bound"))
+
+
+_NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far")
+
+
+def _unstride(width, parts):
+    """The permutation that puts ``concatenate([a[w::parts] for w in range(parts)])`` back in order."""
+    return np.argsort(np.concatenate([np.arange(w, width, parts) for w in range(parts)]), kind="stable")
+
+
+def _pairs(first, second):
+    """``first[0], second[0], first[1], second[1], ...`` (along the first axis)."""
+    out = np.empty((2 * first.shape[0],) + first.shape[1:], dtype=first.dtype)
+    out[0::2] = first
+    out[1::2] = second
+    return out
 
 
 def merge_overlapping(balls, radius_scale=1.0, workers=None):

@@ -5,7 +5,7 @@ import pytest
 
 import reference as ref
 from granular_ball import GranularBallClustering, GranularBallRegressor
-from granular_ball.balls import merge_overlapping
+from granular_ball.balls import merge_overlapping, split_tree
 from granular_ball.regression import similarity_weights
 from helpers import ball_sets, canonical, same_partition
 
@@ -40,6 +40,18 @@ def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test, ite
                                  split_test=split_test, split_iterations=iterations).fit(X)
     expected = ref.split(X, eta, capacity_mode, split_test, iterations)
     assert ball_sets(gbc.balls_) == canonical(expected)
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+def test_split_does_not_depend_on_the_number_of_workers(kind, n, d, eta):
+    X = random_data(kind, n, d, seed=n + d)
+    trees = []
+    for workers in (1, 2, 5):
+        points, order = X.copy(), np.arange(n, dtype=np.int64)
+        trees.append(split_tree(points, order, eta, 0, 0, 3, workers=workers) + (points, order))
+    for other in trees[1:]:
+        for a, b in zip(trees[0], other):
+            np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
