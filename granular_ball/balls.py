@@ -2,8 +2,9 @@
 
 import numba
 import numpy as np
+from scipy.spatial import cKDTree
 
-from . import _merge, _split, _tree
+from . import _density, _merge, _split, _tree
 from ._parallel import run_parts
 
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
@@ -212,7 +213,47 @@ def extent_scale(n_features):
     return (n_features + 1) / n_features
 
 
+GRAPH_NEIGHBORS = 15  # k of the density merge's graph over the balls
+
+
+def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS):
+    """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
+    weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
+    least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
+    nearest ball centres (scipy's cKDTree, queried in numba's thread count)."""
+    m = balls.n_balls
+    k = min(int(n_neighbors), m - 1)
+    if k == 0:
+        return np.zeros(m, dtype=np.int64)
+    centers = balls.centers
+    dist, idx = cKDTree(centers).query(centers, k + 1, workers=numba.get_num_threads())
+    is_self = idx == np.arange(m)[:, None]
+    self_pos = np.where(is_self.any(axis=1), is_self.argmax(axis=1), k)
+    keep = np.ones(idx.shape, dtype=bool)
+    keep[np.arange(m), self_pos] = False
+    idx = np.ascontiguousarray(idx[keep].reshape(m, k), dtype=np.int64)
+    dist = np.ascontiguousarray(dist[keep].reshape(m, k))
+    core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
+    a = np.repeat(np.arange(m, dtype=np.int64), k)
+    b = idx.ravel()
+    w = np.maximum(dist.ravel(), np.maximum(core[a], core[b]))
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    scale = max(float(w.max()), float(balls.radii.max()))
+    if scale == 0.0:
+        return np.zeros(m, dtype=np.int64)
+    sort = np.lexsort((hi, lo, w))
+    ea, eb, _, left, right, height, mass = _density.spanning_hierarchy(
+        lo[sort], hi[sort], w[sort], balls.sizes)
+    labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
+                                     scale * 1e-12)
+    labels = _density.attach_noise(labels, ea, eb)
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    return np.argsort(np.argsort(first))[inverse].astype(np.int64)
+
+
 MERGE_RULES = {
-    "paper": lambda balls: merge_overlapping(balls, 1.0),
-    "extent": lambda balls: merge_overlapping(balls, extent_scale(balls.centers.shape[1])),
+    "paper": lambda balls, min_samples, min_cluster_size: merge_overlapping(balls, 1.0),
+    "extent": lambda balls, min_samples, min_cluster_size: merge_overlapping(
+        balls, extent_scale(balls.centers.shape[1])),
+    "density": merge_by_density,
 }

@@ -20,23 +20,41 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     No number of clusters and no neighbourhood radius are given. The data start as one ball
     (centre c = mean, radius u = mean distance to c, Eq. 10-11). A ball is split in two around
     the seeds (c + z1) / 2 and (c + z2) / 2, z1 the row farthest from c and z2 the row farthest
-    from z1; the split is kept when the distribution measure DM = u drops,
-    DM_A > (|A1| DM_A1 + |A2| DM_A2) / |A| (Eq. 12-13), and ``min_capacity`` allows it. Balls
-    whose gap |c_i - c_j| - (u_i + u_j) is below omega_ij = min(u_i, u_j) / min(x_i, x_j),
-    x_i the number of balls ball i overlaps, join one cluster (Eq. 14).
+    from z1, refined by a few 2-means steps; the split is kept when the distribution measure
+    DM = u drops, DM_A > (|A1| DM_A1 + |A2| DM_A2) / |A| (Eq. 12-13), and ``min_capacity``
+    allows it. The paper then joins balls whose gap |c_i - c_j| - (u_i + u_j) is below
+    omega_ij = min(u_i, u_j) / min(x_i, x_j), x_i the number of balls ball i overlaps (Eq. 14);
+    the default merge instead keeps HDBSCAN's most stable dense groups of balls, each ball
+    weighted by its row count (``merge="density"``).
 
     Parameters
     ----------
     min_capacity : int, default=10
-        The paper's eta: a ball with fewer rows is never split.
-    capacity_mode : {"reject", "freeze"}, default="reject"
-        How eta acts on a split: "reject" undoes a split that leaves a child with fewer than
-        ``min_capacity`` rows; "freeze" keeps such a split and stops splitting the small child.
+        The paper's eta: a ball with fewer rows is never split. It is also the density merge's
+        ``min_samples``: a ball of at least this many rows has its radius as core distance.
+    capacity_mode : {"freeze", "reject"}, default="freeze"
+        How eta acts on a split: "freeze" keeps a split that leaves a child with fewer than
+        ``min_capacity`` rows and stops splitting that child; "reject" undoes such a split and
+        the ball is final. "reject" leaves wide balls wherever a cut would split off a few
+        outlying rows (2 balls on standardised digits); "freeze" keeps splitting there.
     split_test : {"dm", "none"}, default="dm"
         "dm" keeps a split only when Eq. 13's test passes (the paper); "none" splits whenever
         capacity allows.
-    merge : {"paper"}, default="paper"
-        The merge rule; "paper" is Eq. 14 with its connected components.
+    split_iterations : int, default=3
+        2-means refinements of the paper's seeds before a cut (0: the paper's cut).
+    merge : {"density", "extent", "paper"}, default="density"
+        "paper" is Eq. 14 with its connected components; "extent" is Eq. 14 with each radius
+        read as the extent of a filled ball, u (d + 1) / d; "density" is the excess-of-mass
+        merge of ``_density``. Eq. 14 chains touching clusters, and in more than a few
+        dimensions nearly every ball overlaps: it finds one cluster in wine and digits. The
+        density merge raises the mean ARI of ``benchmarks/quality.py`` from 0.52 ("extent",
+        "reject") to the figure in benchmarks/RESULTS.md, above HDBSCAN's.
+    min_cluster_size : int or None, default=None
+        Rows a cluster must hold under ``merge="density"`` (ignored by the other merges);
+        None: min(3 min_capacity, ceil(2 sqrt(n_samples))). 3 min_capacity is about 5 balls
+        (a "freeze" ball holds 6 rows on average at min_capacity 10), HDBSCAN's own default of
+        5 points counted in balls; the square root keeps the 17-row blobs of a 50-row set.
+        benchmarks/RESULTS.md shows how the quality suite moves with this value.
 
     Attributes
     ----------
@@ -46,6 +64,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         Number of clusters found.
     balls_ : GranularBalls
         The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``.
+    min_cluster_size_ : int
+        The ``min_cluster_size`` used (the default's value for this fit when None).
     n_features_in_ : int
         Number of features seen during fit.
 
@@ -67,15 +87,17 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "split_test": [StrOptions(set(SPLIT_TESTS))],
         "split_iterations": [Interval(Integral, 0, None, closed="left")],
         "merge": [StrOptions(set(MERGE_RULES))],
+        "min_cluster_size": [Interval(Integral, 1, None, closed="left"), None],
     }
 
-    def __init__(self, min_capacity=10, capacity_mode="reject", split_test="dm",
-                 split_iterations=3, merge="extent"):
+    def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
+                 split_iterations=3, merge="density", min_cluster_size=None):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
         self.split_iterations = split_iterations
         self.merge = merge
+        self.min_cluster_size = min_cluster_size
 
     def fit(self, X, y=None):
         """Split ``X`` into granular balls and merge them into clusters.
@@ -94,7 +116,10 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
         balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test,
                                  self.split_iterations)
-        balls.set_labels(MERGE_RULES[self.merge](balls))
+        self.min_cluster_size_ = (
+            min(3 * self.min_capacity, int(np.ceil(2.0 * np.sqrt(X.shape[0]))))
+            if self.min_cluster_size is None else self.min_cluster_size)
+        balls.set_labels(MERGE_RULES[self.merge](balls, self.min_capacity, self.min_cluster_size_))
         self.balls_ = balls
         self.labels_ = balls.row_labels()
         self.n_clusters_ = balls.n_clusters

@@ -42,8 +42,10 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     scope : {"ball", "cluster", "global"}, default="ball"
         Where neighbours are sought (see ``GranularBallClustering.kneighbors``): "ball" is the
         paper's rule, "cluster" and "global" (plain kNN) its ablations.
-    min_capacity, capacity_mode, split_test, split_iterations, merge
-        As in ``GranularBallClustering``.
+    min_capacity, capacity_mode, split_test, split_iterations, merge, min_cluster_size
+        As in ``GranularBallClustering``, but the defaults stay the ones GBRL's transfer
+        results (benchmarks/RESULTS.md) were measured with: the paper's "reject" capacity
+        reading and the "extent" merge. The balls, not the clusters, carry Eq. 15 in GBRL.
 
     Attributes
     ----------
@@ -71,7 +73,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     }
 
     def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",
-                 split_test="dm", split_iterations=3, merge="extent"):
+                 split_test="dm", split_iterations=3, merge="extent", min_cluster_size=None):
         self.n_neighbors = n_neighbors
         self.scope = scope
         self.min_capacity = min_capacity
@@ -79,6 +81,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self.split_test = split_test
         self.split_iterations = split_iterations
         self.merge = merge
+        self.min_cluster_size = min_cluster_size
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -120,3 +120,120 @@ def weights(distances):
             zeta = [1 - di / d.sum() for di in d]
             out.append([z / sum(zeta) for z in zeta])
     return np.array(out)
+
+
+def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k=15):
+    """The density merge (granular_ball/_density.py) from its definitions: core distances, the
+    mutual-reachability graph of each ball's k nearest centres, Kruskal's forest, HDBSCAN's
+    condensed tree and excess-of-mass selection with ball masses, noise joined along the forest."""
+    m = centers.shape[0]
+    k = min(k, m - 1)
+    if k == 0:
+        return np.zeros(m, dtype=int)
+    dist = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
+    nbrs = [[j for j in np.argsort(dist[i], kind="stable") if j != i][:k] for i in range(m)]
+    core = np.array(radii, dtype=np.float64)
+    for i in range(m):
+        if sizes[i] >= min_samples:
+            continue
+        masses = sizes[i] + np.cumsum(sizes[nbrs[i]])
+        reached = np.flatnonzero(masses >= min_samples)
+        j = nbrs[i][reached[0]] if reached.size else nbrs[i][-1]
+        core[i] = max(core[i], dist[i, j])
+    weight = {}
+    for i in range(m):
+        for j in nbrs[i]:
+            weight[min(i, j), max(i, j)] = max(dist[i, j], core[i], core[j])
+    edges = sorted(weight, key=lambda e: (weight[e], e))
+    scale = max(max(weight.values()), radii.max())
+    if scale == 0:
+        return np.zeros(m, dtype=int)
+    floor = scale * 1e-12
+    # Kruskal: the forest, and the hierarchy as nested (height, members, left, right) tuples.
+    comp = {i: (None, [i], None, None) for i in range(m)}
+    owner = list(range(m))
+    forest = []
+    for a, b in edges:
+        ca, cb = owner[a], owner[b]
+        if ca == cb:
+            continue
+        forest.append((a, b))
+        ta, tb = comp.pop(ca), comp.pop(cb)
+        comp[ca] = (weight[a, b], ta[1] + tb[1], ta, tb)
+        for i in tb[1]:
+            owner[i] = ca
+    trees = sorted(comp.values(), key=lambda t: min(t[1]))
+
+    def mass(t):
+        return sum(sizes[i] for i in t[1])
+
+    clusters = []  # dicts: birth, stability, parent, balls that fell out in it
+
+    def new_cluster(birth, parent):
+        clusters.append({"birth": birth, "stab": 0.0, "parent": parent, "balls": []})
+        return len(clusters) - 1
+
+    def fall(c, members, lam):
+        clusters[c]["stab"] += sum(sizes[i] for i in members) * (lam - clusters[c]["birth"])
+        clusters[c]["balls"] += list(members)
+
+    def walk(t, c):
+        if t[0] is None:
+            fall(c, t[1], 1.0 / max(core[t[1][0]], floor))
+            return
+        lam = 1.0 / max(t[0], floor)
+        if mass(t[2]) >= min_cluster_size and mass(t[3]) >= min_cluster_size:
+            clusters[c]["stab"] += mass(t) * (lam - clusters[c]["birth"])
+            for child in (t[2], t[3]):
+                walk(child, new_cluster(lam, c))
+            return
+        for child in (t[2], t[3]):
+            if mass(child) >= min_cluster_size:
+                walk(child, c)
+            else:
+                fall(c, child[1], lam)
+
+    new_cluster(0.0, -1)
+    big = [t for t in trees if mass(t) >= min_cluster_size]
+    for t in trees:
+        if mass(t) < min_cluster_size:
+            fall(0, t[1], 0.0)
+        else:
+            walk(t, 0 if len(big) == 1 else new_cluster(0.0, 0))
+    # Excess of mass, leaves first (a child is numbered after its parent).
+    best = [c["stab"] for c in clusters]
+    chosen = [True] * len(clusters)
+    for c in range(len(clusters) - 1, 0, -1):
+        kids = [j for j in range(len(clusters)) if clusters[j]["parent"] == c]
+        if kids and sum(best[j] for j in kids) > clusters[c]["stab"]:
+            best[c], chosen[c] = sum(best[j] for j in kids), False
+    labels = np.full(m, -1)
+
+    def below(c):
+        return clusters[c]["balls"] + [i for j in range(len(clusters))
+                                       if clusters[j]["parent"] == c for i in below(j)]
+
+    def select(c):
+        if c > 0 and chosen[c]:
+            labels[below(c)] = labels.max() + 1
+        else:
+            for j in range(len(clusters)):
+                if clusters[j]["parent"] == c:
+                    select(j)
+
+    select(0)
+    # Noise: along the forest, ascending; an unlabelled group takes the label of the endpoint
+    # that connects it to a labelled group.
+    group = {i: {i} for i in range(m)}
+    for a, b in forest:
+        ga, gb = group[a], group[b]
+        for g, other in ((ga, b), (gb, a)):
+            if all(labels[i] < 0 for i in g) and labels[other] >= 0:
+                labels[list(g)] = labels[other]
+        union = ga | gb
+        for i in union:
+            group[i] = union
+    for i in range(m):
+        if labels[i] < 0:
+            labels[list(group[i])] = labels.max() + 1
+    return labels

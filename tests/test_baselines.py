@@ -20,8 +20,12 @@ def separated_blobs(draw, dims=st.integers(2, 5)):
     gap = draw(st.floats(20, 60))
     seed = draw(st.integers(0, 2**32 - 1))
     sizes = draw(st.lists(st.integers(5 * MIN_CAPACITY, 30 * MIN_CAPACITY), min_size=k, max_size=k))
-    rng = np.random.default_rng(seed)
-    # Centres on a scaled simplex-like layout: pairwise distance >= gap by construction.
+    return blobs_at(np.random.default_rng(seed), d, gap, sizes)
+
+
+def blobs_at(rng, d, gap, sizes):
+    """Blobs of the given sizes whose k centres lie at distances gap, 2 gap, ... from 0."""
+    k = len(sizes)
     centers = np.zeros((k, d))
     for i in range(k):
         centers[i] = rng.normal(size=d)
@@ -37,9 +41,9 @@ def _min_center_gap(X, y):
     return D[~np.eye(len(c), dtype=bool)].min()
 
 
-def _agree_with_kmeans_and_dbscan(blobs):
+def _agree_with_kmeans_and_dbscan(blobs, **params):
     X, y, k = blobs
-    labels = GranularBallClustering(min_capacity=MIN_CAPACITY).fit(X).labels_
+    labels = GranularBallClustering(min_capacity=MIN_CAPACITY, **params).fit(X).labels_
     km = KMeans(n_clusters=k, n_init=10, random_state=0).fit_predict(X)
     db = DBSCAN(eps=3.0, min_samples=5).fit_predict(X)
     assert _min_center_gap(X, y) > 8  # the draw really is well separated
@@ -52,10 +56,32 @@ def test_separated_blobs_agree_with_kmeans_and_dbscan(blobs):
     _agree_with_kmeans_and_dbscan(blobs)
 
 
+@given(separated_blobs())
+def test_separated_blobs_agree_under_the_extent_merge(blobs):
+    _agree_with_kmeans_and_dbscan(blobs, capacity_mode="reject", merge="extent")
+
+
+def test_separated_blobs_in_one_dimension_nearly_always_agree():
+    """Known rare failure, d = 1: a Gaussian blob of a few hundred rows now and then breaks into
+    two clusters at a ripple of the balls' density (a blob of 168 rows into 119 + 49, in 2 of
+    300 hypothesis draws). Measured: 1 of these 100 seeded draws fails (seed 71), 2 of 200."""
+    failures = 0
+    for seed in range(100):
+        rng = np.random.default_rng(seed)
+        k = int(rng.integers(2, 6))
+        sizes = rng.integers(5 * MIN_CAPACITY, 30 * MIN_CAPACITY + 1, k).tolist()
+        blobs = blobs_at(rng, 1, float(rng.uniform(20, 60)), sizes)
+        try:
+            _agree_with_kmeans_and_dbscan(blobs)
+        except AssertionError:
+            failures += 1
+    assert failures <= 3
+
+
 @pytest.mark.xfail(strict=True, reason=(
-    "Known failure, d = 1: balls inside a 1-D Gaussian blob are intervals whose mean radius "
-    "underestimates their extent where the density falls off, so Eq. 14 leaves gaps between "
-    "neighbours and a blob splits into several clusters (about half of the draws fail)."))
+    "Known failure of Eq. 14, d = 1: balls inside a 1-D Gaussian blob are intervals whose mean "
+    "radius underestimates their extent where the density falls off, so Eq. 14 leaves gaps "
+    "between neighbours and a blob splits into several clusters (about half of the draws fail)."))
 @given(separated_blobs(dims=st.just(1)))
-def test_separated_blobs_in_one_dimension(blobs):
-    _agree_with_kmeans_and_dbscan(blobs)
+def test_separated_blobs_in_one_dimension_under_the_extent_merge(blobs):
+    _agree_with_kmeans_and_dbscan(blobs, capacity_mode="reject", merge="extent")

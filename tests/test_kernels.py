@@ -5,7 +5,7 @@ import pytest
 
 import reference as ref
 from granular_ball import GranularBallClustering, GranularBallRegressor
-from granular_ball.balls import merge_overlapping, split_tree
+from granular_ball.balls import merge_by_density, merge_overlapping, split_tree
 from granular_ball.regression import similarity_weights
 from helpers import ball_sets, canonical, same_partition
 
@@ -98,6 +98,25 @@ def test_merge_does_not_depend_on_the_number_of_workers(scale):
     one = merge_overlapping(balls, scale, workers=1)
     for workers in (2, 3, 7):
         np.testing.assert_array_equal(merge_overlapping(balls, scale, workers=workers), one)
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES + [("blobs", 3000, 2, 10), ("normal", 2000, 8, 5)])
+@pytest.mark.parametrize("capacity_mode", ["reject", "freeze"])
+@pytest.mark.parametrize("min_cluster_size", [1, 25, 200])
+def test_density_merge_matches_reference(kind, n, d, eta, capacity_mode, min_cluster_size):
+    balls = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode).fit(
+        random_data(kind, n, d, seed=7)).balls_
+    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, eta, min_cluster_size)
+    got = merge_by_density(balls, eta, min_cluster_size)
+    assert same_partition(got, expected)
+    assert got[0] == 0 and set(got.tolist()) == set(range(got.max() + 1))
+
+
+@pytest.mark.parametrize("k", [1, 2, 40])
+def test_density_merge_matches_reference_for_any_graph_size(k):
+    balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
+    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=k)
+    assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k), expected)
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)

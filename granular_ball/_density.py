@@ -1,0 +1,245 @@
+"""Numba kernels for the density merge of granular balls: HDBSCAN's excess-of-mass clusters
+(Campello et al. 2013) over the balls, each ball a point of mass |ball| at its centre.
+
+The paper's merge (Eq. 14) joins overlapping balls; on touching clusters and in more than a few
+dimensions nearly every ball overlaps its neighbours and the clusters chain into one. Here a
+ball's core distance is its radius u when it holds ``min_samples`` rows, else the distance to
+the nearest ball centre at which its neighbours' masses reach ``min_samples``. The balls' graph
+links each ball to its k nearest ball centres with the mutual-reachability weight
+max(|c_i - c_j|, core_i, core_j); its minimum spanning forest is the single-linkage hierarchy,
+condensed with ``min_cluster_size`` rows, and the clusters of largest stability
+sum_b |b| (lambda_b - lambda_birth), lambda = 1 / distance, are kept. Balls left outside every
+cluster (noise) join the cluster that the spanning forest reaches first from them.
+"""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
+    """Core distance of each ball, from its nearest other balls ``nbr_idx``/``nbr_dist`` (M, k),
+    nearest first: u_i when |i| >= ``min_samples``, else the distance at which the masses of i and
+    its nearest balls reach ``min_samples`` (the k-th distance when they never do), at least u_i."""
+    m, k = nbr_idx.shape
+    core = np.empty(m)
+    for i in range(m):
+        core[i] = radii[i]
+        if sizes[i] >= min_samples:
+            continue
+        mass = sizes[i]
+        reach = nbr_dist[i, k - 1] if k > 0 else 0.0
+        for r in range(k):
+            mass += sizes[nbr_idx[i, r]]
+            if mass >= min_samples:
+                reach = nbr_dist[i, r]
+                break
+        core[i] = max(core[i], reach)
+    return core
+
+
+@njit(cache=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
+    """Kruskal's minimum spanning forest of the edges, taken in the given (ascending) order, and
+    its single-linkage hierarchy.
+
+    Returns the forest's edges (a, b, w) in order and the hierarchy: internal node M + e joins
+    nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at ``height[e]``; ``mass`` is
+    the number of rows below each node.
+    """
+    m = sizes.shape[0]
+    parent = np.arange(m)
+    node_of = np.arange(m)
+    n_edges = edge_a.shape[0]
+    keep = np.zeros(n_edges, dtype=np.bool_)
+    left = np.empty(m - 1, dtype=np.int64)
+    right = np.empty(m - 1, dtype=np.int64)
+    height = np.empty(m - 1)
+    mass = np.empty(2 * m - 1, dtype=np.int64)
+    mass[:m] = sizes
+    e = 0
+    for t in range(n_edges):
+        ra = _root(parent, edge_a[t])
+        rb = _root(parent, edge_b[t])
+        if ra == rb:
+            continue
+        keep[t] = True
+        left[e] = node_of[ra]
+        right[e] = node_of[rb]
+        height[e] = edge_w[t]
+        mass[m + e] = mass[node_of[ra]] + mass[node_of[rb]]
+        parent[rb] = ra
+        node_of[ra] = m + e
+        e += 1
+    return (edge_a[keep], edge_b[keep], edge_w[keep], left[:e], right[:e], height[:e],
+            mass[:m + e])
+
+
+@njit(cache=True)
+def _fall_out(node, cluster, m, left, right, ball_cluster, stack):
+    """Every ball below ``node`` leaves into ``cluster``."""
+    top = 0
+    stack[0] = node
+    while top >= 0:
+        t = stack[top]
+        top -= 1
+        if t < m:
+            ball_cluster[t] = cluster
+        else:
+            stack[top + 1] = left[t - m]
+            stack[top + 2] = right[t - m]
+            top += 2
+
+
+@njit(cache=True)
+def excess_of_mass(left, right, height, mass, core, min_cluster_size, floor):
+    """HDBSCAN's condensed tree over the hierarchy and its excess-of-mass selection.
+
+    A split whose two sides both hold ``min_cluster_size`` rows gives birth to two clusters;
+    a smaller side falls out of its cluster at lambda = 1 / height; a ball reached alone falls
+    out at 1 / core. Distances are floored at ``floor`` (> 0). The forest's trees are the
+    children of a root cluster 0 (or, when only one is large enough, cluster 0 itself); the
+    root is never selected. Returns the label of each ball, -1 for noise.
+    """
+    m = core.shape[0]
+    n_nodes = m + left.shape[0]
+    has_parent = np.zeros(n_nodes, dtype=np.bool_)
+    for e in range(left.shape[0]):
+        has_parent[left[e]] = True
+        has_parent[right[e]] = True
+    cap = 2 * m + 1
+    birth = np.zeros(cap)
+    stab = np.zeros(cap)
+    c_parent = np.full(cap, -1, dtype=np.int64)
+    ball_cluster = np.zeros(m, dtype=np.int64)
+    walk = np.empty(n_nodes + 2, dtype=np.int64)
+    stack_node = np.empty(n_nodes + 2, dtype=np.int64)
+    stack_cl = np.empty(n_nodes + 2, dtype=np.int64)
+    top = -1
+    n_big = 0
+    for t in range(n_nodes):
+        if not has_parent[t] and mass[t] >= min_cluster_size:
+            n_big += 1
+    n_cl = 1
+    for t in range(n_nodes - 1, -1, -1):     # pushed in reverse, so trees are taken in id order
+        if has_parent[t]:
+            continue
+        if mass[t] < min_cluster_size:
+            _fall_out(t, 0, m, left, right, ball_cluster, walk)
+            continue
+        c = 0
+        if n_big > 1:
+            c = n_cl
+            c_parent[c] = 0
+            n_cl += 1
+        top += 1
+        stack_node[top] = t
+        stack_cl[top] = c
+    while top >= 0:
+        t = stack_node[top]
+        c = stack_cl[top]
+        top -= 1
+        if t < m:
+            stab[c] += mass[t] * (1.0 / max(core[t], floor) - birth[c])
+            ball_cluster[t] = c
+            continue
+        lam = 1.0 / max(height[t - m], floor)
+        lo = left[t - m]
+        hi = right[t - m]
+        if mass[lo] >= min_cluster_size and mass[hi] >= min_cluster_size:
+            stab[c] += mass[t] * (lam - birth[c])
+            for child in (hi, lo):
+                birth[n_cl] = lam
+                c_parent[n_cl] = c
+                top += 1
+                stack_node[top] = child
+                stack_cl[top] = n_cl
+                n_cl += 1
+            continue
+        for child in (hi, lo):
+            if mass[child] >= min_cluster_size:
+                top += 1
+                stack_node[top] = child
+                stack_cl[top] = c
+            else:
+                stab[c] += mass[child] * (lam - birth[c])
+                _fall_out(child, c, m, left, right, ball_cluster, walk)
+    # Excess of mass: a cluster is kept unless its children's best stabilities sum to more.
+    kids = np.zeros(n_cl)
+    has_kids = np.zeros(n_cl, dtype=np.bool_)
+    chosen = np.zeros(n_cl, dtype=np.bool_)
+    for c in range(n_cl - 1, 0, -1):
+        best = stab[c]
+        chosen[c] = True
+        if has_kids[c] and kids[c] > stab[c]:
+            best = kids[c]
+            chosen[c] = False
+        kids[c_parent[c]] += best
+        has_kids[c_parent[c]] = True
+    cl_label = np.full(n_cl, -1, dtype=np.int64)
+    n_labels = 0
+    for c in range(1, n_cl):
+        if cl_label[c_parent[c]] >= 0:
+            cl_label[c] = cl_label[c_parent[c]]
+        elif chosen[c]:
+            cl_label[c] = n_labels
+            n_labels += 1
+    labels = np.empty(m, dtype=np.int64)
+    for b in range(m):
+        labels[b] = cl_label[ball_cluster[b]]
+    return labels
+
+
+@njit(cache=True)
+def _resolve(parent, tag, i):
+    while tag[i] < 0 and parent[i] != i:
+        i = parent[i]
+    return tag[i]
+
+
+@njit(cache=True)
+def attach_noise(labels, edge_a, edge_b):
+    """Give each noise ball (label -1) the label of the clustered ball that the spanning forest,
+    taken in ascending order, first connects it to; a tree with no clustered ball becomes one
+    new cluster. Union by size without path compression keeps each component's history, so
+    the label a ball's component received is the first tag on its path to the root."""
+    m = labels.shape[0]
+    parent = np.arange(m)
+    size = np.ones(m, dtype=np.int64)
+    tag = labels.copy()
+    for t in range(edge_a.shape[0]):
+        a = edge_a[t]
+        b = edge_b[t]
+        ra = a
+        while parent[ra] != ra:
+            ra = parent[ra]
+        rb = b
+        while parent[rb] != rb:
+            rb = parent[rb]
+        if tag[ra] < 0 and tag[rb] >= 0:
+            tag[ra] = _resolve(parent, tag, b)
+        elif tag[rb] < 0 and tag[ra] >= 0:
+            tag[rb] = _resolve(parent, tag, a)
+        if size[ra] < size[rb]:
+            ra, rb = rb, ra
+        parent[rb] = ra
+        size[ra] += size[rb]
+    n_labels = labels.max() + 1
+    out = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if tag[r] < 0:
+            tag[r] = n_labels
+            n_labels += 1
+        out[i] = _resolve(parent, tag, i)
+    return out
