@@ -1,11 +1,14 @@
-"""ARI and NMI of granular-ball clustering (defaults and the paper's literal rules) against K-means
-with the true k, DBSCAN with its defaults on standardised data, DBSCAN with the eps from a grid
-that scores best against the true labels (oracle-tuned: it sees the labels, no other row does),
-and HDBSCAN with its defaults, on the quality suite (benchmarks/datasets.py).
+"""ARI and NMI of granular-ball clustering (defaults, the former default and the paper's literal
+rules) against K-means with the true k, DBSCAN with its defaults on standardised data, DBSCAN with
+the eps from a grid that scores best against the true labels (oracle-tuned: it sees the labels,
+no other row does), and HDBSCAN with its defaults, on the quality suite (benchmarks/datasets.py);
+then how GB's mean ARI moves with its two size parameters.
 
-    python benchmarks/quality.py            # prints two Markdown tables (ARI, NMI)
+    python benchmarks/quality.py             # tables into benchmarks/RESULTS.md, and printed
+    python benchmarks/quality.py --no-write  # printed only
 """
 
+import argparse
 import sys
 import warnings
 from pathlib import Path
@@ -17,10 +20,12 @@ from sklearn.preprocessing import StandardScaler
 
 sys.path.insert(0, str(Path(__file__).parent))
 from datasets import quality_suite
+from results_md import replace_section
 
 from granular_ball import GranularBallClustering
 
-PAPER = {"split_iterations": 0, "merge": "paper"}
+EQ14 = {"capacity_mode": "reject", "merge": "extent"}
+PAPER = {"capacity_mode": "reject", "split_iterations": 0, "merge": "paper"}
 EPS_GRID = np.geomspace(0.02, 3.0, 30)
 
 
@@ -32,31 +37,59 @@ def dbscan_oracle(X, y):
 
 
 METHODS = {
-    "GB (defaults)": lambda X, y: GranularBallClustering().fit_predict(X),
+    "GB (defaults: density merge)": lambda X, y: GranularBallClustering().fit_predict(X),
+    "GB (Eq. 14 extent, reject)": lambda X, y: GranularBallClustering(**EQ14).fit_predict(X),
     "GB (paper rules)": lambda X, y: GranularBallClustering(**PAPER).fit_predict(X),
-    "GB (paper, freeze)": lambda X, y: GranularBallClustering(capacity_mode="freeze", **PAPER).fit_predict(X),
     "KMeans (true k)": lambda X, y: KMeans(len(np.unique(y)), n_init=10, random_state=0).fit_predict(X),
     "DBSCAN (defaults, standardised)": lambda X, y: DBSCAN().fit_predict(StandardScaler().fit_transform(X)),
     "DBSCAN (oracle-tuned eps)": dbscan_oracle,
     "HDBSCAN (defaults)": lambda X, y: HDBSCAN(copy=True).fit_predict(X),
 }
+SENSITIVITY = {"min_capacity": [5, 10, 20], "min_cluster_size": [None, 10, 20, 30, 50, 100]}
 
 
-def main():
-    warnings.simplefilter("ignore", FutureWarning)
+def score_tables(suite):
     names = list(METHODS)
-    suite = quality_suite()
     labels = {(data, m): METHODS[m](X, y) for data, X, y in suite for m in names}
+    out = []
     for title, score in (("Adjusted Rand index", adjusted_rand_score),
                          ("Normalised mutual information", normalized_mutual_info_score)):
-        print(f"\n{title}\n\n| data | " + " | ".join(names) + " |")
-        print("|---" * (len(names) + 1) + "|")
+        lines = [f"**{title}**", "", "| data | " + " | ".join(names) + " |",
+                 "|---" * (len(names) + 1) + "|"]
         totals = np.zeros(len(names))
         for data, _, y in suite:
             scores = [score(y, labels[data, m]) for m in names]
             totals += scores
-            print(f"| {data} | " + " | ".join(f"{s:.2f}" for s in scores) + " |")
-        print("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
+            lines.append(f"| {data} | " + " | ".join(f"{s:.2f}" for s in scores) + " |")
+        lines.append("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
+        out.append("\n".join(lines))
+    return out
+
+
+def sensitivity_table(suite):
+    """Mean ARI of the default GB over the suite for each (min_capacity, min_cluster_size)."""
+    sizes = SENSITIVITY["min_cluster_size"]
+    head = " | ".join("default" if s is None else str(s) for s in sizes)
+    lines = ["**Mean ARI of GB (density merge) by min_capacity (rows) and min_cluster_size "
+             "(columns; default: min(3 min_capacity, ceil(2 sqrt(n))))**", "",
+             f"| min_capacity | {head} |", "|---" * (len(sizes) + 1) + "|"]
+    for eta in SENSITIVITY["min_capacity"]:
+        means = [np.mean([adjusted_rand_score(y, GranularBallClustering(
+            min_capacity=eta, min_cluster_size=s).fit_predict(X)) for _, X, y in suite]) for s in sizes]
+        lines.append(f"| {eta} | " + " | ".join(f"{m:.2f}" for m in means) + " |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
+    args = parser.parse_args()
+    warnings.simplefilter("ignore", FutureWarning)
+    suite = quality_suite()
+    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite)])
+    print(text)
+    if not args.no_write:
+        replace_section("quality", "Clustering quality: `python benchmarks/quality.py`", text)
 
 
 if __name__ == "__main__":
