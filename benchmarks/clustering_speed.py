@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
 
 HERE = Path(__file__).resolve().parent
-METHODS = ("GB", "KMeans", "MiniBatchKMeans", "BisectingKMeans", "DBSCAN", "HDBSCAN", "NumPy reference")
+METHODS = ("GB", "GB (Eq. 14)", "KMeans", "MiniBatchKMeans", "BisectingKMeans", "DBSCAN", "HDBSCAN", "NumPy reference")
 STARTUP_S = 5        # a fit's subprocess is stopped after cap + this (imports, loading the data)
 PASSES_PER_LEVEL = 7  # z2 search, 3 refinements, partition, two child statistics (_split.py)
 
@@ -54,6 +54,7 @@ def _estimator(method, n_balls):
 
     return {
         "GB": lambda: GranularBallClustering(),
+        "GB (Eq. 14)": lambda: GranularBallClustering(capacity_mode="reject", merge="extent"),
         "KMeans": lambda: KMeans(10, n_init=1, random_state=0),
         "MiniBatchKMeans": lambda: MiniBatchKMeans(10, n_init=1, random_state=0),
         "BisectingKMeans": lambda: BisectingKMeans(n_balls, random_state=0),
@@ -90,10 +91,8 @@ def worker(method, data_path, n_balls):
             radii = np.array([np.linalg.norm(X[b] - c, axis=1).mean() for b, c in zip(balls, centers)])
             return ref.merge(centers, radii, (X.shape[1] + 1) / X.shape[1]), len(balls)
     else:
-        if method == "GB":
-            from granular_ball import GranularBallClustering
-
-            GranularBallClustering().fit(X[:1000])         # load the compiled kernels
+        if method.startswith("GB"):
+            _estimator(method, n_balls).fit(X[:1000])      # load the compiled kernels
 
         _estimator(method, n_balls)                        # imports outside the measurement
 
@@ -330,25 +329,30 @@ def _slope(points):
 
 def _targets(res):
     f = res["fits"]
-    gb6, gb5 = f.get("GB|1000000|8", {}), f.get("GB|100000|8", {})
-    if "time" not in gb6:
+    if "time" not in f.get("GB|1000000|8", {}):
         return []
-    out = ["Targets (1e6 x 8 blobs):", ""]
-    for method, goal in (("KMeans", 1.0), ("DBSCAN", 10.0), ("HDBSCAN", 20.0)):
-        r = f.get(f"{method}|1000000|8", {})
-        if "time" in r:
-            ratio = r["time"] / gb6["time"]
-            out.append(f"- {method} / GB fit time: {ratio:.2f} (target >= {goal:g}): {'met' if ratio >= goal else 'missed'}")
-        else:
-            bound = res["cap_s"] / gb6["time"]
-            verdict = "met" if bound >= goal else "not settled by this cap"
-            out.append(f"- {method}: past the {res['cap_s']} s cap, so more than {bound:.0f}x GB "
-                       f"(target >= {goal:g}): {verdict}")
-    if "time" in gb5:
-        g = gb6["time"] / gb5["time"]
-        out.append(f"- GB time from 1e5 to 1e6: x{g:.1f} (target <= 13): {'met' if g <= 13 else 'missed'}")
-    mem = gb6["extra_bytes"] / (1_000_000 * 8 * 8)
-    out.append(f"- GB peak memory above the data: {mem:.2f} x the input (target <= 3): {'met' if mem <= 3 else 'missed'}")
+    out = ["Targets (1e6 x 8 blobs), for the default (density merge) and for Eq. 14:", ""]
+    for gb in ("GB", "GB (Eq. 14)"):
+        gb6, gb5 = f.get(f"{gb}|1000000|8", {}), f.get(f"{gb}|100000|8", {})
+        if "time" not in gb6:
+            continue
+        for method, goal in (("KMeans", 1.0), ("DBSCAN", 10.0), ("HDBSCAN", 20.0)):
+            r = f.get(f"{method}|1000000|8", {})
+            if "time" in r:
+                ratio = r["time"] / gb6["time"]
+                out.append(f"- {method} / {gb} fit time: {ratio:.2f} (target >= {goal:g}): "
+                           f"{'met' if ratio >= goal else 'missed'}")
+            else:
+                bound = res["cap_s"] / gb6["time"]
+                verdict = "met" if bound >= goal else "not settled by this cap"
+                out.append(f"- {method}: past the {res['cap_s']} s cap, so more than {bound:.0f}x {gb} "
+                           f"(target >= {goal:g}): {verdict}")
+        if "time" in gb5:
+            g = gb6["time"] / gb5["time"]
+            out.append(f"- {gb} time from 1e5 to 1e6: x{g:.1f} (target <= 13): {'met' if g <= 13 else 'missed'}")
+        mem = gb6["extra_bytes"] / (1_000_000 * 8 * 8)
+        out.append(f"- {gb} peak memory above the data: {mem:.2f} x the input (target <= 3): "
+                   f"{'met' if mem <= 3 else 'missed'}")
     for d, qq in res["queries"].items():
         rate = qq["rates"]["GB predict (Eq. 16, distance-radius ratio)"]
         out.append(f"- predict against the {qq['n_model']:.0e} x {d} model: {rate:,.0f} points/s "
