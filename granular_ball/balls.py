@@ -2,7 +2,6 @@
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import _density, _merge, _split, _tree
 from ._parallel import run_parts
@@ -221,6 +220,8 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
     nearest ball centres (scipy's cKDTree, queried in numba's thread count)."""
+    from scipy.spatial import cKDTree  # here, not at the top: it is 0.2 s of a 1 s import
+
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
     if k == 0:
