@@ -31,6 +31,7 @@ import argparse
 import copy
 import csv
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -139,7 +140,10 @@ def diagnose(trainer, seed):
     return out
 
 
+@functools.cache
 def _provenance():
+    """The code this process runs: taken once, at its start (``main`` calls it first), so a later
+    commit does not relabel results; ``dirty`` counts tracked files only, not stored results."""
     def git(*args):
         try:
             return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True,
@@ -151,7 +155,7 @@ def _provenance():
     import sklearn
     import torch
 
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--", "..")),
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", "..")),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
             "torch": torch.__version__, "numba": numba.__version__, "sklearn": sklearn.__version__,
             "date": time.strftime("%Y-%m-%d")}
@@ -348,6 +352,7 @@ def main():
     parser.add_argument("--quick", action="store_true", help="1 seed, 2000 + 2000 steps, temporary dirs")
     parser.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     args = parser.parse_args()
+    _provenance()
     figures = HERE / "figures"
     with tempfile.TemporaryDirectory() as tmp:
         if args.quick:
