@@ -70,8 +70,9 @@ def sensitivity_table(suite):
     """Mean ARI of the default GB over the suite for each (min_capacity, min_cluster_size)."""
     sizes = SENSITIVITY["min_cluster_size"]
     head = " | ".join("default" if s is None else str(s) for s in sizes)
-    lines = ["**Mean ARI of GB (density merge) by min_capacity (rows) and min_cluster_size "
-             "(columns; default: min(3 min_capacity, ceil(2 sqrt(n))))**", "",
+    title = ("**Mean ARI of GB (density merge) by min_capacity (rows) and min_cluster_size "
+             "(columns; default: min(3 min_capacity, ceil(2 sqrt(n))))**")
+    lines = [title, "",
              f"| min_capacity | {head} |", "|---" * (len(sizes) + 1) + "|"]
     for eta in SENSITIVITY["min_capacity"]:
         means = [np.mean([adjusted_rand_score(y, GranularBallClustering(
