@@ -219,7 +219,9 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres (scipy's cKDTree, queried in numba's thread count)."""
+    nearest ball centres (scipy's cKDTree, queried in numba's thread count; leaves of 64 centres
+    took 2.1 s against 3.2 s for the default 16 on the 163k balls of 1e6 x 8 blobs, 32 s against
+    47 s in 32 dimensions)."""
     from scipy.spatial import cKDTree  # here, not at the top: it is 0.2 s of a 1 s import
 
     m = balls.n_balls
@@ -227,7 +229,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     if k == 0:
         return np.zeros(m, dtype=np.int64)
     centers = balls.centers
-    dist, idx = cKDTree(centers).query(centers, k + 1, workers=numba.get_num_threads())
+    dist, idx = cKDTree(centers, leafsize=64).query(centers, k + 1, workers=numba.get_num_threads())
     is_self = idx == np.arange(m)[:, None]
     self_pos = np.where(is_self.any(axis=1), is_self.argmax(axis=1), k)
     keep = np.ones(idx.shape, dtype=bool)
