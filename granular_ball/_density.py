@@ -17,25 +17,86 @@ from numba import njit
 
 
 @njit(cache=True)
+def _others(nbr_idx, i, k, out):
+    """Columns of row i's first k entries other than i itself (``nbr_idx`` has k + 1 columns,
+    nearest first, as a nearest-neighbour query of the centres against themselves returns)."""
+    taken = 0
+    for r in range(nbr_idx.shape[1]):
+        if nbr_idx[i, r] != i and taken < k:
+            out[taken] = r
+            taken += 1
+    return out
+
+
+@njit(cache=True)
 def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
-    """Core distance of each ball, from its nearest other balls ``nbr_idx``/``nbr_dist`` (M, k),
-    nearest first: u_i when |i| >= ``min_samples``, else the distance at which the masses of i and
-    its nearest balls reach ``min_samples`` (the k-th distance when they never do), at least u_i."""
-    m, k = nbr_idx.shape
+    """Core distance of each ball, from its k nearest other balls (``nbr_idx``/``nbr_dist``,
+    M x (k + 1), see ``_others``): u_i when |i| >= ``min_samples``, else the distance at which
+    the masses of i and its nearest balls reach ``min_samples`` (the k-th distance when they
+    never do), at least u_i."""
+    m = nbr_idx.shape[0]
+    k = nbr_idx.shape[1] - 1
+    cols = np.empty(k, dtype=np.int64)
     core = np.empty(m)
     for i in range(m):
         core[i] = radii[i]
         if sizes[i] >= min_samples:
             continue
+        _others(nbr_idx, i, k, cols)
         mass = sizes[i]
-        reach = nbr_dist[i, k - 1] if k > 0 else 0.0
-        for r in range(k):
+        reach = nbr_dist[i, cols[k - 1]]
+        for r in cols:
             mass += sizes[nbr_idx[i, r]]
             if mass >= min_samples:
                 reach = nbr_dist[i, r]
                 break
         core[i] = max(core[i], reach)
     return core
+
+
+@njit(cache=True)
+def graph_edges(nbr_idx, nbr_dist, core):
+    """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
+    ``_others``) once, as (lo, hi) with lo < hi and weight max(|c_i - c_j|, core_i, core_j),
+    sorted by (weight, lo, hi)."""
+    m = nbr_idx.shape[0]
+    k = nbr_idx.shape[1] - 1
+    cols = np.empty(k, dtype=np.int64)
+    count = np.zeros(m + 1, dtype=np.int64)
+    for i in range(m):
+        for r in _others(nbr_idx, i, k, cols):
+            count[min(i, nbr_idx[i, r]) + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    hi = np.empty(m * k, dtype=np.int64)
+    dist = np.empty(m * k)
+    for i in range(m):
+        for r in _others(nbr_idx, i, k, cols):
+            j = nbr_idx[i, r]
+            lo = min(i, j)
+            hi[fill[lo]] = max(i, j)
+            dist[fill[lo]] = nbr_dist[i, r]
+            fill[lo] += 1
+    edge_lo = np.empty(m * k, dtype=np.int64)
+    edge_hi = np.empty(m * k, dtype=np.int64)
+    weight = np.empty(m * k)
+    e = 0
+    for lo in range(m):
+        a = start[lo]
+        b = start[lo + 1]
+        seg = np.argsort(hi[a:b], kind="mergesort")
+        prev = -1
+        for s in seg:
+            h = hi[a + s]
+            if h == prev:
+                continue
+            prev = h
+            edge_lo[e] = lo
+            edge_hi[e] = h
+            weight[e] = max(dist[a + s], max(core[lo], core[h]))
+            e += 1
+    order = np.argsort(weight[:e], kind="mergesort")
+    return edge_lo[:e][order], edge_hi[:e][order], weight[:e][order]
 
 
 @njit(cache=True)

@@ -230,23 +230,14 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
         return np.zeros(m, dtype=np.int64)
     centers = balls.centers
     dist, idx = cKDTree(centers, leafsize=64).query(centers, k + 1, workers=numba.get_num_threads())
-    is_self = idx == np.arange(m)[:, None]
-    self_pos = np.where(is_self.any(axis=1), is_self.argmax(axis=1), k)
-    keep = np.ones(idx.shape, dtype=bool)
-    keep[np.arange(m), self_pos] = False
-    idx = np.ascontiguousarray(idx[keep].reshape(m, k), dtype=np.int64)
-    dist = np.ascontiguousarray(dist[keep].reshape(m, k))
+    idx = idx.astype(np.int64, copy=False)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
-    a = np.repeat(np.arange(m, dtype=np.int64), k)
-    b = idx.ravel()
-    w = np.maximum(dist.ravel(), np.maximum(core[a], core[b]))
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    scale = max(float(w.max()), float(balls.radii.max()))
+    edge_lo, edge_hi, weight = _density.graph_edges(idx, dist, core)
+    scale = max(float(weight.max()), float(balls.radii.max()))
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
-    sort = np.lexsort((hi, lo, w))
     ea, eb, _, left, right, height, mass = _density.spanning_hierarchy(
-        lo[sort], hi[sort], w[sort], balls.sizes)
+        edge_lo, edge_hi, weight, balls.sizes)
     labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
                                      scale * 1e-12)
     labels = _density.attach_noise(labels, ea, eb)
