@@ -222,7 +222,8 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     nearest ball centres (scipy's cKDTree, queried in numba's thread count; leaves of 64 centres
     took 2.1 s against 3.2 s for the default 16 on the 163k balls of 1e6 x 8 blobs, 32 s against
     47 s in 32 dimensions)."""
-    from scipy.spatial import cKDTree  # here, not at the top: it is 0.2 s of a 1 s import
+    # Imported here, not at the top: scipy.spatial is 0.2 s of a 1 s import.
+    from scipy.spatial import cKDTree
 
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
