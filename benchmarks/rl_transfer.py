@@ -247,8 +247,14 @@ def load_results(results):
 
 
 def _ms(values):
+    """mean ± sd over the seeds; seeds where a figure is undefined (nan) are left out and
+    counted, "n/a" when none has it."""
     values = np.asarray(values, float)
-    return f"{values.mean():.2f} ± {values.std():.2f}"
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return "n/a"
+    text = f"{finite.mean():.2f} ± {finite.std():.2f}"
+    return text if finite.size == values.size else f"{text} ({finite.size} of {values.size} seeds)"
 
 
 def report(results, figures):
@@ -297,7 +303,8 @@ def _diagnostic_lines(rows):
             continue
         when = "stage 1's balls (before stage 2)" if name == "zero-shot" else "after GBRL's stage 2"
         out += ["", (f"diagnostics, {when}, {len(diags)} seeds, {diags[0]['probe_transitions']}+ probe "
-                "transitions each (R^2: 1 perfect, 0 = predicting the mean):"), "",
+                "transitions each (R^2: 1 perfect, 0 = predicting the mean; n/a where the probe "
+                 "saw no reward, so the truth has no variance):"), "",
                 "| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat |",
                 "|---|---:|---:|---:|---:|"]
         for scope in SCOPES:
