@@ -2,6 +2,7 @@
 
 import numpy as np
 from sklearn.datasets import (
+    load_breast_cancer,
     load_digits,
     load_iris,
     load_wine,
@@ -32,4 +33,18 @@ def quality_suite(seed=0):
     for name, loader in (("iris", load_iris), ("wine", load_wine), ("digits", load_digits)):
         X, y = loader(return_X_y=True)
         out.append((name, StandardScaler().fit_transform(X), y))
+    return out
+
+
+def held_out_suite():
+    """Data the defaults were not chosen on: the synthetic sets of ``quality_suite`` drawn with
+    seeds 1 to 3, 6 blobs in 5-D, and scikit-learn's breast cancer set (standardised)."""
+    out = []
+    for seed in (1, 2, 3):
+        out += [(f"{name}_seed{seed}", X, y) for name, X, y in quality_suite(seed)
+                if name in ("blobs_separated", "blobs_touching", "blobs_unequal_var", "moons", "circles")]
+    X, y = make_blobs(2000, n_features=5, centers=6, cluster_std=1.0, random_state=4)
+    out.append(("blobs_5d", X, y))
+    X, y = load_breast_cancer(return_X_y=True)
+    out.append(("breast_cancer", StandardScaler().fit_transform(X), y))
     return out

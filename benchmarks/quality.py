@@ -19,7 +19,7 @@ from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 from sklearn.preprocessing import StandardScaler
 
 sys.path.insert(0, str(Path(__file__).parent))
-from datasets import quality_suite
+from datasets import held_out_suite, quality_suite
 from results_md import replace_section
 
 from granular_ball import GranularBallClustering
@@ -66,6 +66,21 @@ def score_tables(suite):
     return out
 
 
+def held_out_table(suite):
+    """Mean ARI on data the defaults were not chosen on, for the methods without labels."""
+    names = [m for m in METHODS if m != "DBSCAN (oracle-tuned eps)"]
+    lines = ["**Held out: mean ARI on data the defaults were not chosen on** "
+             "(`benchmarks/datasets.py: held_out_suite`)", "",
+             "| data | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    totals = np.zeros(len(names))
+    for data, X, y in suite:
+        scores = [adjusted_rand_score(y, METHODS[m](X, y)) for m in names]
+        totals += scores
+        lines.append(f"| {data} | " + " | ".join(f"{v:.2f}" for v in scores) + " |")
+    lines.append("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
+    return "\n".join(lines)
+
+
 def sensitivity_table(suite):
     """Mean ARI of the default GB over the suite for each (min_capacity, min_cluster_size)."""
     sizes = SENSITIVITY["min_cluster_size"]
@@ -87,7 +102,7 @@ def main():
     args = parser.parse_args()
     warnings.simplefilter("ignore", FutureWarning)
     suite = quality_suite()
-    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite)])
+    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out_suite())])
     print(text)
     if not args.no_write:
         replace_section("quality", "Clustering quality: `python benchmarks/quality.py`", text)
