@@ -69,8 +69,9 @@ def score_tables(suite):
 def held_out_table(suite):
     """Mean ARI on data the defaults were not chosen on, for the methods without labels."""
     names = [m for m in METHODS if m != "DBSCAN (oracle-tuned eps)"]
-    lines = ["**Held out: mean ARI on data the defaults were not chosen on** "
-             "(`benchmarks/datasets.py: held_out_suite`)", "",
+    title = ("**Held out: mean ARI on data the defaults were not chosen on** "
+             "(`benchmarks/datasets.py: held_out_suite`)")
+    lines = [title, "",
              "| data | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     totals = np.zeros(len(names))
     for data, X, y in suite:
