@@ -58,7 +58,7 @@ def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
 def graph_edges(nbr_idx, nbr_dist, core):
     """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
     ``_others``) once, as (lo, hi) with lo < hi and weight max(|c_i - c_j|, core_i, core_j),
-    sorted by (weight, lo, hi)."""
+    in (lo, hi) order (a stable sort by weight then gives the order Kruskal takes)."""
     m = nbr_idx.shape[0]
     k = nbr_idx.shape[1] - 1
     cols = np.empty(k, dtype=np.int64)
@@ -74,29 +74,27 @@ def graph_edges(nbr_idx, nbr_dist, core):
         for r in _others(nbr_idx, i, k, cols):
             j = nbr_idx[i, r]
             lo = min(i, j)
-            hi[fill[lo]] = max(i, j)
-            dist[fill[lo]] = nbr_dist[i, r]
+            p = fill[lo]
+            while p > start[lo] and hi[p - 1] > max(i, j):     # insertion sort of lo's segment
+                hi[p] = hi[p - 1]
+                dist[p] = dist[p - 1]
+                p -= 1
+            hi[p] = max(i, j)
+            dist[p] = nbr_dist[i, r]
             fill[lo] += 1
     edge_lo = np.empty(m * k, dtype=np.int64)
     edge_hi = np.empty(m * k, dtype=np.int64)
     weight = np.empty(m * k)
     e = 0
     for lo in range(m):
-        a = start[lo]
-        b = start[lo + 1]
-        seg = np.argsort(hi[a:b], kind="mergesort")
-        prev = -1
-        for s in seg:
-            h = hi[a + s]
-            if h == prev:
+        for p in range(start[lo], start[lo + 1]):
+            if p > start[lo] and hi[p] == hi[p - 1]:
                 continue
-            prev = h
             edge_lo[e] = lo
-            edge_hi[e] = h
-            weight[e] = max(dist[a + s], max(core[lo], core[h]))
+            edge_hi[e] = hi[p]
+            weight[e] = max(dist[p], max(core[lo], core[hi[p]]))
             e += 1
-    order = np.argsort(weight[:e], kind="mergesort")
-    return edge_lo[:e][order], edge_hi[:e][order], weight[:e][order]
+    return edge_lo[:e], edge_hi[:e], weight[:e]
 
 
 @njit(cache=True)
@@ -120,7 +118,9 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     parent = np.arange(m)
     node_of = np.arange(m)
     n_edges = edge_a.shape[0]
-    keep = np.zeros(n_edges, dtype=np.bool_)
+    tree_a = np.empty(m - 1, dtype=np.int64)
+    tree_b = np.empty(m - 1, dtype=np.int64)
+    tree_w = np.empty(m - 1)
     left = np.empty(m - 1, dtype=np.int64)
     right = np.empty(m - 1, dtype=np.int64)
     height = np.empty(m - 1)
@@ -132,7 +132,9 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
         rb = _root(parent, edge_b[t])
         if ra == rb:
             continue
-        keep[t] = True
+        tree_a[e] = edge_a[t]
+        tree_b[e] = edge_b[t]
+        tree_w[e] = edge_w[t]
         left[e] = node_of[ra]
         right[e] = node_of[rb]
         height[e] = edge_w[t]
@@ -140,8 +142,7 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
         parent[rb] = ra
         node_of[ra] = m + e
         e += 1
-    return (edge_a[keep], edge_b[keep], edge_w[keep], left[:e], right[:e], height[:e],
-            mass[:m + e])
+    return tree_a[:e], tree_b[:e], tree_w[:e], left[:e], right[:e], height[:e], mass[:m + e]
 
 
 @njit(cache=True)
