@@ -125,7 +125,8 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     right = np.empty(m - 1, dtype=np.int64)
     height = np.empty(m - 1)
     mass = np.empty(2 * m - 1, dtype=np.int64)
-    mass[:m] = sizes
+    for i in range(m):      # a loop, not mass[:m] = sizes: that slice costs 1.7 s of compile
+        mass[i] = sizes[i]
     e = 0
     for t in range(n_edges):
         ra = _root(parent, edge_a[t])

@@ -117,7 +117,9 @@ def near_walk(part, workers, left, right, t_center, t_bound, t_max_u, stop, t_ba
                 if dc - (u + uj) < min(u, uj):
                     if n_cand == cand.shape[0]:
                         grown = np.empty((2 * n_cand, 2), dtype=np.int64)
-                        grown[:n_cand] = cand
+                        for r in range(n_cand):   # not grown[:n_cand] = cand: slow to compile
+                            grown[r, 0] = cand[r, 0]
+                            grown[r, 1] = cand[r, 1]
                         cand = grown
                     cand[n_cand, 0] = i
                     cand[n_cand, 1] = j

@@ -170,8 +170,9 @@ def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, cap
     u2, b2, f2 = range_stats(Xw, mid, hi, c2)
     if split_test == SPLIT_TEST_DM and not (radius > (n1 * u1 + n2 * u2) / m):
         return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
-    c1_out[:] = c1
-    c2_out[:] = c2
+    for k in range(c1.shape[0]):  # loops, not slice assignments: those are slow to compile
+        c1_out[k] = c1[k]
+        c2_out[k] = c2[k]
     return True, mid, u1, b1, f1, u2, b2, f2
 
 
