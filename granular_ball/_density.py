@@ -15,6 +15,8 @@ cluster (noise) join the cluster that the spanning forest reaches first from the
 import numpy as np
 from numba import njit
 
+from ._merge import _find
+
 
 @njit(cache=True)
 def _others(nbr_idx, i, k, out):
@@ -98,14 +100,6 @@ def graph_edges(nbr_idx, nbr_dist, core):
 
 
 @njit(cache=True)
-def _root(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-@njit(cache=True)
 def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     """Kruskal's minimum spanning forest of the edges, taken in the given (ascending) order, and
     its single-linkage hierarchy.
@@ -129,8 +123,8 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
         mass[i] = sizes[i]
     e = 0
     for t in range(n_edges):
-        ra = _root(parent, edge_a[t])
-        rb = _root(parent, edge_b[t])
+        ra = _find(parent, edge_a[t])
+        rb = _find(parent, edge_b[t])
         if ra == rb:
             continue
         tree_a[e] = edge_a[t]
