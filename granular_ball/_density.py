@@ -104,9 +104,9 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     """Kruskal's minimum spanning forest of the edges, taken in the given (ascending) order, and
     its single-linkage hierarchy.
 
-    Returns the forest's edges (a, b, w) in order and the hierarchy: internal node M + e joins
-    nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at ``height[e]``; ``mass`` is
-    the number of rows below each node.
+    Returns the forest's edges (a, b) in order and the hierarchy: forest edge e makes internal
+    node M + e, which joins nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at
+    ``height[e]``, the edge's weight; ``mass`` is the number of rows below each node.
     """
     m = sizes.shape[0]
     parent = np.arange(m)
@@ -114,7 +114,6 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     n_edges = edge_a.shape[0]
     tree_a = np.empty(m - 1, dtype=np.int64)
     tree_b = np.empty(m - 1, dtype=np.int64)
-    tree_w = np.empty(m - 1)
     left = np.empty(m - 1, dtype=np.int64)
     right = np.empty(m - 1, dtype=np.int64)
     height = np.empty(m - 1)
@@ -129,7 +128,6 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
             continue
         tree_a[e] = edge_a[t]
         tree_b[e] = edge_b[t]
-        tree_w[e] = edge_w[t]
         left[e] = node_of[ra]
         right[e] = node_of[rb]
         height[e] = edge_w[t]
@@ -137,7 +135,7 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
         parent[rb] = ra
         node_of[ra] = m + e
         e += 1
-    return tree_a[:e], tree_b[:e], tree_w[:e], left[:e], right[:e], height[:e], mass[:m + e]
+    return tree_a[:e], tree_b[:e], left[:e], right[:e], height[:e], mass[:m + e]
 
 
 @njit(cache=True)

@@ -238,7 +238,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
-    ea, eb, _, left, right, height, mass = _density.spanning_hierarchy(
+    ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         edge_lo[by_weight], edge_hi[by_weight], weight[by_weight], balls.sizes)
     labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
                                      scale * 1e-12)
