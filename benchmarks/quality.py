@@ -48,22 +48,28 @@ METHODS = {
 SENSITIVITY = {"min_capacity": [5, 10, 20], "min_cluster_size": [None, 10, 20, 30, 50, 100]}
 
 
+def _score_table(title, suite, names, labels, score):
+    """A Markdown table of ``score`` per data set and method, with the mean as its last row."""
+    lines = [title, "", "| data | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    totals = np.zeros(len(names))
+    for data, _, y in suite:
+        scores = [score(y, labels[data, m]) for m in names]
+        totals += scores
+        lines.append(f"| {data} | " + " | ".join(f"{v:.2f}" for v in scores) + " |")
+    lines.append("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
+    return "\n".join(lines)
+
+
+def _labels(suite, names):
+    return {(data, m): METHODS[m](X, y) for data, X, y in suite for m in names}
+
+
 def score_tables(suite):
     names = list(METHODS)
-    labels = {(data, m): METHODS[m](X, y) for data, X, y in suite for m in names}
-    out = []
-    for title, score in (("Adjusted Rand index", adjusted_rand_score),
-                         ("Normalised mutual information", normalized_mutual_info_score)):
-        lines = [f"**{title}**", "", "| data | " + " | ".join(names) + " |",
-                 "|---" * (len(names) + 1) + "|"]
-        totals = np.zeros(len(names))
-        for data, _, y in suite:
-            scores = [score(y, labels[data, m]) for m in names]
-            totals += scores
-            lines.append(f"| {data} | " + " | ".join(f"{s:.2f}" for s in scores) + " |")
-        lines.append("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
-        out.append("\n".join(lines))
-    return out
+    labels = _labels(suite, names)
+    return [_score_table(f"**{title}**", suite, names, labels, score)
+            for title, score in (("Adjusted Rand index", adjusted_rand_score),
+                                 ("Normalised mutual information", normalized_mutual_info_score))]
 
 
 def held_out_table(suite):
@@ -71,15 +77,7 @@ def held_out_table(suite):
     names = [m for m in METHODS if m != "DBSCAN (oracle-tuned eps)"]
     title = ("**Held out: mean ARI on data the defaults were not chosen on** "
              "(`benchmarks/datasets.py: held_out_suite`)")
-    lines = [title, "",
-             "| data | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
-    totals = np.zeros(len(names))
-    for data, X, y in suite:
-        scores = [adjusted_rand_score(y, METHODS[m](X, y)) for m in names]
-        totals += scores
-        lines.append(f"| {data} | " + " | ".join(f"{v:.2f}" for v in scores) + " |")
-    lines.append("| **mean** | " + " | ".join(f"**{t / len(suite):.2f}**" for t in totals) + " |")
-    return "\n".join(lines)
+    return _score_table(title, suite, names, _labels(suite, names), adjusted_rand_score)
 
 
 def sensitivity_table(suite):
