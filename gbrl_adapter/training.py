@@ -23,7 +23,8 @@ samples carry their r_hat); False (the default) keeps stage 1's samples, rewards
 refreshes only their codes. False lost less success on GridMaze (0.31 +- 0.04 against
 0.20 +- 0.12 over 3 seeds, benchmarks/gbrl_gridmaze.py) and avoids a loop in which a critic
 trained on r_hat feeds its own values back into the balls.
-PPO collects a rollout first and labels it as a whole, so ``value_timing`` does not apply.
+PPO collects a rollout first and labels it as a whole (r_hat, and V_hat at both ends of each
+step, on which its lambda-returns bootstrap), so ``value_timing`` does not apply.
 """
 
 import contextlib
@@ -371,13 +372,21 @@ class Trainer:
                     self._periodic(steps)
                 rollout = {k: np.asarray(v, dtype=np.float32) for k, v in rollout.items()}
                 rollout["episode_end"][-1] = 1.0   # the trace stops at the rollout's end
-                next_values = None
+                value_hat = None
                 if stage2:
-                    rollout["rewards"], _ = self.label(rollout["obs"], rollout["actions"])
-                    _, next_values = self.label(rollout["next_obs"], agent.target_actions(rollout["next_obs"]))
-                info = agent.update(rollout, next_values)
+                    rollout["rewards"], value_hat = self._label_rollout(rollout)
+                info = agent.update(rollout, value_hat)
                 self.log.write(stage=self.stage, step=self.step, event="update",
                                critic_loss=info.get("critic_loss"))
+
+    def _label_rollout(self, rollout):
+        """PPO's stage 2 labels, in one look-up: r_hat(s_t, a_t) and the pair (V_hat(s_t),
+        V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3."""
+        obs, nxt = rollout["obs"], rollout["next_obs"]
+        n, actor = len(obs), self.agent.target_actions
+        r_hat, v_hat = self.label(np.concatenate([obs, obs, nxt]),
+                                  np.concatenate([rollout["actions"], actor(obs), actor(nxt)]))
+        return r_hat[:n].astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
 
     # -- checkpoints ----------------------------------------------------------------------
     def state(self):

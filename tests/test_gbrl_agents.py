@@ -64,12 +64,29 @@ def test_given_next_values_the_critic_regresses_on_them(algo):
     assert np.mean((q - target) ** 2) < 0.05 * np.var(target)
 
 
-def test_ppo_next_values_enter_the_advantages():
+def test_ppo_without_value_hat_is_plain_gae():
+    """value_hat = the critic's own (V(s), V(s')) reproduces plain PPO's advantages and returns."""
     agent = AGENTS["ppo"](7, 2, hidden=(32, 32), seed=0)
     rollout, _ = _batch(agent, np.random.default_rng(2), n=8)
-    base_adv, _ = agent.advantages(rollout, np.zeros(8))
-    bumped_adv, _ = agent.advantages(rollout, np.ones(8))
-    alive = 1.0 - rollout["terminated"]
-    # the last step's advantage moves by exactly gamma * alive when V_hat(s') grows by 1
-    assert bumped_adv[-1] - base_adv[-1] == pytest.approx(0.99 * alive[-1], abs=1e-5)
-    assert np.all(bumped_adv - base_adv >= -1e-6)
+    own = (agent.value(rollout["obs"]), agent.value(rollout["next_obs"]))
+    for got, want in zip(agent.advantages(rollout, own), agent.advantages(rollout)):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_ppo_returns_bootstrap_on_value_hat_alone():
+    """Stage 2's lambda-returns are r + gamma V_hat terms only: another critic gives the same
+    returns, and the advantages are those returns minus that critic's V(s)."""
+    rng = np.random.default_rng(2)
+    agent = AGENTS["ppo"](7, 2, hidden=(32, 32), seed=0)
+    other = AGENTS["ppo"](7, 2, hidden=(32, 32), seed=5)
+    rollout, _ = _batch(agent, rng, n=8)
+    value_hat = (rng.normal(size=8), rng.normal(size=8))
+    _, returns = agent.advantages(rollout, value_hat)
+    other_adv, other_returns = other.advantages(rollout, value_hat)
+    np.testing.assert_allclose(returns, other_returns, rtol=1e-6)
+    np.testing.assert_allclose(other_adv, returns - other.value(rollout["obs"]), atol=1e-5)
+    # one step, no trace: the return is r + gamma (1 - terminated) V_hat(s')
+    step = {k: v[-1:] for k, v in rollout.items()}
+    _, ret = agent.advantages(step, (value_hat[0][-1:], value_hat[1][-1:]))
+    assert ret[0] == pytest.approx(step["rewards"][0] + 0.99 * (1 - step["terminated"][0]) * value_hat[1][-1], abs=1e-5)
+

@@ -11,10 +11,10 @@ from .base import Agent, as_tensor, mlp
 class PPO(Agent):
     """Clipped-ratio PPO; its critic is V(s), so GBRL approximates V instead of Q (Sec. 4.3).
 
-    ``update(rollout, next_values=None)`` takes one rollout (arrays ``obs, actions, log_probs,
+    ``update(rollout, value_hat=None)`` takes one rollout (arrays ``obs, actions, log_probs,
     rewards, next_obs, terminated, episode_end``) and runs ``epochs`` passes of minibatches.
-    The TD residual is delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t); GBRL's stage 2
-    passes r_hat as the rewards and ``next_values`` = V_hat(s_{t+1}) from the balls.
+    GBRL's stage 2 passes r_hat as the rewards and ``value_hat`` = (V_hat(s_t), V_hat(s_{t+1}))
+    from the balls, on which the lambda-returns then bootstrap (see ``advantages``).
     """
 
     on_policy = True
@@ -84,20 +84,32 @@ class PPO(Agent):
     def value(self, obs, actions=None):
         return self.critic(as_tensor(obs, self.device)).squeeze(1).cpu().numpy()
 
-    def advantages(self, rollout, next_values=None):
-        """GAE(gamma, lambda) over one rollout; the trace is cut at every episode end."""
+    def advantages(self, rollout, value_hat=None):
+        """GAE(gamma, lambda) advantages and lambda-returns over one rollout, the trace cut at
+        every episode end: delta_t = r_t + gamma (1 - terminated_t) b(s_{t+1}) - b(s_t).
+
+        Plain PPO bootstraps on its critic, b = V. With ``value_hat`` = (V_hat(s_t), V_hat(s_{t+1}))
+        the returns bootstrap on V_hat alone, so that the critic's target does not depend on the
+        critic, as in Eq. 3; V(s_t) stays the actor's baseline (advantage = return - V(s_t)).
+        Mixing the two, delta_t = r_t + gamma V_hat(s_{t+1}) - V(s_t), feeds V back into its own
+        target with the gain -gamma lambda / (1 - gamma lambda), about -16: the critic diverges.
+        """
         values = self.value(rollout["obs"])
-        nxt = self.value(rollout["next_obs"]) if next_values is None else np.asarray(next_values)
-        delta = rollout["rewards"] + self.gamma * (1.0 - rollout["terminated"]) * nxt - values
+        if value_hat is None:
+            base, nxt = values, self.value(rollout["next_obs"])
+        else:
+            base, nxt = (np.asarray(v, dtype=np.float64) for v in value_hat)
+        delta = rollout["rewards"] + self.gamma * (1.0 - rollout["terminated"]) * nxt - base
         adv = np.zeros_like(delta, dtype=np.float64)
         running = 0.0
         for t in range(len(delta) - 1, -1, -1):
             running = delta[t] + self.gamma * self.gae_lambda * (1.0 - rollout["episode_end"][t]) * running
             adv[t] = running
-        return adv.astype(np.float32), (adv + values).astype(np.float32)
+        returns = adv + base
+        return (returns - values).astype(np.float32), returns.astype(np.float32)
 
-    def update(self, rollout, next_values=None):
-        adv, returns = self.advantages(rollout, next_values)
+    def update(self, rollout, value_hat=None):
+        adv, returns = self.advantages(rollout, value_hat)
         dev = self.device
         obs, actions = as_tensor(rollout["obs"], dev), as_tensor(rollout["actions"], dev)
         old_log_prob = as_tensor(rollout["log_probs"], dev)
