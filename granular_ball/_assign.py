@@ -21,10 +21,11 @@ def assign_balls(Q, start, stop, out, left, right, t_center, t_center_bound, t_m
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
     (Eq. 16)."""
     stack = np.empty(depth + 2, dtype=np.int64)
+    keys = np.empty(depth + 2)
     for i in range(start, stop):
         q = Q[i].astype(np.float64)
         out[i] = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball,
-                                    b_radius, stack)
+                                    b_radius, stack, keys)
 
 
 @njit(cache=True, nogil=True)
@@ -41,10 +42,11 @@ def scoped_kneighbors(
     """
     k = dist.shape[1]
     stack = np.empty(depth + 2, dtype=np.int64)
+    keys = np.empty(depth + 2)
     for i in range(start, stop):
         q = Q[i].astype(np.float64)
         b = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius,
-                               stack)
+                               stack, keys)
         best_d = np.full(k, np.inf)
         best_i = np.full(k, np.iinfo(np.int64).max)
         lab = ball_labels[b]
@@ -54,7 +56,7 @@ def scoped_kneighbors(
             target = lab if scope != SCOPE_GLOBAL and cluster_sizes[lab] >= k else -1
             knn_in_cluster(
                 q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs,
-                order, best_d, best_i, stack,
+                order, best_d, best_i, stack, keys,
             )
         dist[i] = best_d
         idx[i] = best_i

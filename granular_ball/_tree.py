@@ -116,57 +116,76 @@ def ratio(dist, u):
 
 
 @njit(cache=True)
-def _push_children(q, t, left, right, t_center, t_bound, stack, top):
-    """Push both children of node t, the one whose sphere is nearer to q last (popped first)."""
-    a = left[t]
-    b = right[t]
-    if _dist(q, t_center, a) - t_bound[a] > _dist(q, t_center, b) - t_bound[b]:
-        a, b = b, a
-    stack[top + 1] = b
-    stack[top + 2] = a
-    return top + 2
-
-
-@njit(cache=True)
 def _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, use_radii,
-                      stack):
+                      stack, keys):
     """(smallest ratio, its ball) over all balls; with ``use_radii`` False every radius is 1,
-    so the ratio is the distance to the centre. Ties: the smallest ball id."""
+    so the ratio is the distance to the centre. Ties: the smallest ball id.
+
+    Depth first, each node's distance computed once, when its parent is opened: a leaf's ratio
+    is then exact (its sphere is its centre), an inner node goes on the stack with its lower
+    bound in ``keys``, the lower of two siblings on top.
+    """
     best = _INF
     best_ball = -1
     top = 0
     stack[0] = 0
+    keys[0] = 0.0
     while top >= 0:
         t = stack[top]
+        key = keys[top]
         top -= 1
-        dc = _dist(q, t_center, t)
-        lower = max(0.0, dc - t_bound[t])
-        if ratio(lower, t_max_u[t] if use_radii else 1.0) > best:
+        if key > best:
             continue
-        if left[t] < 0:
+        if left[t] < 0:           # the root is the only leaf that gets here
             b = t_ball[t]
-            r = ratio(dc, b_radius[b] if use_radii else 1.0)
-            if r < best or (r == best and b < best_ball):
-                best = r
-                best_ball = b
+            best = ratio(_dist(q, t_center, t), b_radius[b] if use_radii else 1.0)
+            best_ball = b
             continue
-        top = _push_children(q, t, left, right, t_center, t_bound, stack, top)
+        a = left[t]
+        c = right[t]
+        gap_a = _dist(q, t_center, a) - t_bound[a]
+        gap_c = _dist(q, t_center, c) - t_bound[c]
+        if gap_a > gap_c:         # the nearer sphere is opened first
+            a, c = c, a
+            gap_a, gap_c = gap_c, gap_a
+        if left[c] < 0:           # a leaf's sphere is its centre: its gap is the distance
+            k = ratio(gap_c, b_radius[t_ball[c]] if use_radii else 1.0)
+            if k < best or (k == best and t_ball[c] < best_ball):
+                best = k
+                best_ball = t_ball[c]
+        else:
+            k = ratio(max(0.0, gap_c), t_max_u[c] if use_radii else 1.0)
+            if k <= best:
+                top += 1
+                stack[top] = c
+                keys[top] = k
+        if left[a] < 0:
+            k = ratio(gap_a, b_radius[t_ball[a]] if use_radii else 1.0)
+            if k < best or (k == best and t_ball[a] < best_ball):
+                best = k
+                best_ball = t_ball[a]
+        else:
+            k = ratio(max(0.0, gap_a), t_max_u[a] if use_radii else 1.0)
+            if k <= best:
+                top += 1
+                stack[top] = a
+                keys[top] = k
     return best, best_ball
 
 
 @njit(cache=True)
-def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack):
+def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack, keys):
     """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
 
     When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
     ball with the nearest centre is returned instead.
     """
     best, ball = _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                                   True, stack)
+                                   True, stack, keys)
     if best < _INF:
         return ball
     return _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                             False, stack)[1]
+                             False, stack, keys)[1]
 
 
 @njit(cache=True)
@@ -190,22 +209,40 @@ def scan_rows(q, Xs, order, lo, hi, best_d, best_i):
 @njit(cache=True)
 def knn_in_cluster(
     q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs, order,
-    best_d, best_i, stack,
+    best_d, best_i, stack, keys,
 ):
-    """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1)."""
+    """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1).
+
+    Depth first; a node goes on the stack with its sphere's distance to q in ``keys`` (computed
+    once, when its parent is opened), the nearer of two siblings on top.
+    """
     k = best_d.shape[0]
     top = 0
     stack[0] = 0
+    keys[0] = 0.0
     while top >= 0:
         t = stack[top]
+        key = keys[top]
         top -= 1
-        c = t_cluster[t]
-        if target >= 0 and c >= 0 and c != target:
-            continue
-        if max(0.0, _dist(q, t_center, t) - t_bound[t]) > best_d[k - 1]:
+        lab = t_cluster[t]
+        if (target >= 0 and lab >= 0 and lab != target) or key > best_d[k - 1]:
             continue
         if left[t] < 0:
             b = t_ball[t]
             scan_rows(q, Xs, order, offsets[b], offsets[b + 1], best_d, best_i)
             continue
-        top = _push_children(q, t, left, right, t_center, t_bound, stack, top)
+        a = left[t]
+        c = right[t]
+        gap_a = _dist(q, t_center, a) - t_bound[a]
+        gap_c = _dist(q, t_center, c) - t_bound[c]
+        if gap_a > gap_c:         # the sphere q is deeper in (or nearer to) is opened first
+            a, c = c, a
+            gap_a, gap_c = gap_c, gap_a
+        if gap_c <= best_d[k - 1]:
+            top += 1
+            stack[top] = c
+            keys[top] = max(0.0, gap_c)
+        if gap_a <= best_d[k - 1]:
+            top += 1
+            stack[top] = a
+            keys[top] = max(0.0, gap_a)
