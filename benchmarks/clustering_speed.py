@@ -154,11 +154,13 @@ def _timed(fn):
 
 
 def compile_and_import():
-    """Cold-cache compile (import and first fit, predict, kneighbors) and warm import, in subprocesses."""
+    """Cold-cache compile (import and first fit, predict, kneighbors, regressor, and a 12-D fit
+    for the block search) and warm import, in subprocesses."""
     probe = ("import time; t = time.perf_counter(); import granular_ball as g; import numpy as np; "
              "t1 = time.perf_counter(); X = np.random.default_rng(0).normal(size=(500, 3)); "
              "m = g.GranularBallClustering().fit(X); m.predict(X); m.kneighbors(X, 3); "
              "g.GranularBallRegressor().fit(X, X[:, 0]).predict(X); "
+             "g.GranularBallClustering().fit(np.random.default_rng(0).normal(size=(500, 12))); "
              "print(t1 - t, time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -307,7 +309,7 @@ def report(res):
                 floor = np.log2(n / 10) * PASSES_PER_LEVEL * n * d * 8 / bw
                 lines.append(f"| {n:.0e} x {d} | {r['time']:.3g} | {floor:.3g} | {r['time'] / floor:.1f} |")
     c = res["compile"]
-    lines += ["", (f"Cold-cache compile (import and the first fit, predict, kneighbors, regressor): "
+    lines += ["", (f"Cold-cache compile (import and the first fit, predict, kneighbors, regressor, a 12-D fit): "
               f"{c['cold_compile_s']:.1f} s; warm import {c['warm_import_s']:.2f} s; warm import and first calls "
               f"{c['warm_first_calls_s']:.2f} s (medians of 3 processes)."), ""]
     for d, q in res["queries"].items():

@@ -3,7 +3,7 @@
 import numba
 import numpy as np
 
-from . import _density, _merge, _split, _tree
+from . import _density, _knn, _merge, _split, _tree
 from ._parallel import run_parts
 
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
@@ -213,25 +213,48 @@ def extent_scale(n_features):
 
 
 GRAPH_NEIGHBORS = 15  # k of the density merge's graph over the balls
+BLOCK_SEARCH_FEATURES = 12  # from this width on, ``nearest_centres`` searches by blocks
+BLOCK_SIZE = 512
+
+
+def nearest_centres(balls, k, workers=None):
+    """(distances, ids), each M x (k + 1): every ball itself first, then its k nearest other
+    ball centres, nearest first, ties to the smaller id. Below ``BLOCK_SEARCH_FEATURES``
+    dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s against 3.2 s for the
+    default 16 on the 161k balls of 1e6 x 8 blobs), from there on the block search of ``_knn``.
+    On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s (blocks), 12 dims 6.9 s
+    against 3.9 s, 32 dims 33 s against 4.5 s."""
+    workers = numba.get_num_threads() if workers is None else int(workers)
+    centers, m = balls.centers, balls.n_balls
+    if centers.shape[1] < BLOCK_SEARCH_FEATURES:
+        # Imported here, not at the top: scipy.spatial is 0.2 s of a 1 s import.
+        from scipy.spatial import cKDTree
+
+        dist, idx = cKDTree(centers, leafsize=64).query(centers, k + 1, workers=workers)
+        return dist, idx.astype(np.int64, copy=False)
+    first, stop = _tree.subtree_ball_range(balls.tree_left, balls.tree_right, balls.tree_ball)
+    nodes = _knn.blocks(balls.tree_left, balls.tree_right, first, stop, BLOCK_SIZE)
+    best_d = np.full((m, k), np.inf)
+    best_i = np.full((m, k), -1, dtype=np.int64)
+    args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
+            np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes])
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):  # threaded BLAS inside 2 threads: 12.4 s, not 4.5 s
+        run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, best_d, best_i))
+    return np.hstack([np.zeros((m, 1)), best_d]), np.hstack([np.arange(m)[:, None], best_i])
 
 
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres (scipy's cKDTree, queried in numba's thread count; leaves of 64 centres
-    took 2.1 s against 3.2 s for the default 16 on the 163k balls of 1e6 x 8 blobs, 32 s against
-    47 s in 32 dimensions)."""
-    # Imported here, not at the top: scipy.spatial is 0.2 s of a 1 s import.
-    from scipy.spatial import cKDTree
-
+    nearest ball centres (``nearest_centres``)."""
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
     if k == 0:
         return np.zeros(m, dtype=np.int64)
-    centers = balls.centers
-    dist, idx = cKDTree(centers, leafsize=64).query(centers, k + 1, workers=numba.get_num_threads())
-    idx = idx.astype(np.int64, copy=False)
+    dist, idx = nearest_centres(balls, k)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
     edge_lo, edge_hi, weight = _density.graph_edges(idx, dist, core)
     scale = max(float(weight.max()), float(balls.radii.max()))

@@ -122,6 +122,13 @@ def weights(distances):
     return np.array(out)
 
 
+def nearest_centres(centers, k):
+    """All pairwise distances, and each centre's k nearest other centres (ties: smaller id)."""
+    dist = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
+    nbrs = [[j for j in np.argsort(dist[i], kind="stable") if j != i][:k] for i in range(len(centers))]
+    return dist, nbrs
+
+
 def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k=15):
     """The density merge (granular_ball/_density.py) from its definitions: core distances, the
     mutual-reachability graph of each ball's k nearest centres, Kruskal's forest, HDBSCAN's
@@ -130,8 +137,7 @@ def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k=15):
     k = min(k, m - 1)
     if k == 0:
         return np.zeros(m, dtype=int)
-    dist = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
-    nbrs = [[j for j in np.argsort(dist[i], kind="stable") if j != i][:k] for i in range(m)]
+    dist, nbrs = nearest_centres(centers, k)
     core = np.array(radii, dtype=np.float64)
     for i in range(m):
         if sizes[i] >= min_samples:

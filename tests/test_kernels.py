@@ -2,12 +2,18 @@
 
 import numpy as np
 import pytest
-
 import reference as ref
-from granular_ball import GranularBallClustering, GranularBallRegressor
-from granular_ball.balls import merge_by_density, merge_overlapping, split_tree
-from granular_ball.regression import similarity_weights
 from helpers import ball_sets, canonical, same_partition
+
+from granular_ball import GranularBallClustering, GranularBallRegressor
+from granular_ball import balls as balls_module
+from granular_ball.balls import (
+    merge_by_density,
+    merge_overlapping,
+    nearest_centres,
+    split_tree,
+)
+from granular_ball.regression import similarity_weights
 
 
 def random_data(kind, n, d, seed, dtype=np.float64):
@@ -117,6 +123,25 @@ def test_density_merge_matches_reference_for_any_graph_size(k):
     balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=k)
     assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k), expected)
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES + [("normal", 1500, 16, 3), ("duplicates", 400, 12, 2)])
+@pytest.mark.parametrize("block_size", [1, 7, 512])
+@pytest.mark.parametrize("k", [1, 15])
+def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkeypatch):
+    monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES", 1)
+    monkeypatch.setattr(balls_module, "BLOCK_SIZE", block_size)
+    balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
+    k = min(k, balls.n_balls - 1)
+    if k == 0:
+        pytest.skip("one ball: no neighbours")
+    dist, idx = nearest_centres(balls, k, workers=3)
+    all_dist, nbrs = ref.nearest_centres(balls.centers, k)
+    m = balls.n_balls
+    np.testing.assert_array_equal(idx[:, 0], np.arange(m))
+    np.testing.assert_array_equal(idx[:, 1:], np.array(nbrs))
+    np.testing.assert_allclose(dist[:, 1:], np.take_along_axis(all_dist, idx[:, 1:], 1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(nearest_centres(balls, k, workers=1)[1], idx)
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
