@@ -85,24 +85,23 @@ def graph_edges(nbr_idx, nbr_dist, core):
             dist[p] = nbr_dist[i, r]
             fill[lo] += 1
     edge_lo = np.empty(m * k, dtype=np.int64)
-    edge_hi = np.empty(m * k, dtype=np.int64)
-    weight = np.empty(m * k)
     e = 0
-    for lo in range(m):
+    for lo in range(m):     # in place: hi and dist become the edges' hi and weight (e <= p)
         for p in range(start[lo], start[lo + 1]):
             if p > start[lo] and hi[p] == hi[p - 1]:
                 continue
             edge_lo[e] = lo
-            edge_hi[e] = hi[p]
-            weight[e] = max(dist[p], max(core[lo], core[hi[p]]))
+            hi[e] = hi[p]
+            dist[e] = max(dist[p], max(core[lo], core[hi[p]]))
             e += 1
-    return edge_lo[:e], edge_hi[:e], weight[:e]
+    return edge_lo[:e], hi[:e], dist[:e]
 
 
 @njit(cache=True)
-def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
-    """Kruskal's minimum spanning forest of the edges, taken in the given (ascending) order, and
-    its single-linkage hierarchy.
+def spanning_hierarchy(edge_a, edge_b, edge_w, order, sizes):
+    """Kruskal's minimum spanning forest of the edges, taken in ``order`` (by ascending weight;
+    an index array, so that the edges are not copied in that order), and its single-linkage
+    hierarchy.
 
     Returns the forest's edges (a, b) in order and the hierarchy: forest edge e makes internal
     node M + e, which joins nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at
@@ -111,7 +110,7 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     m = sizes.shape[0]
     parent = np.arange(m)
     node_of = np.arange(m)
-    n_edges = edge_a.shape[0]
+    n_edges = order.shape[0]
     tree_a = np.empty(m - 1, dtype=np.int64)
     tree_b = np.empty(m - 1, dtype=np.int64)
     left = np.empty(m - 1, dtype=np.int64)
@@ -121,7 +120,8 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, sizes):
     for i in range(m):      # a loop, not mass[:m] = sizes: that slice costs 1.7 s of compile
         mass[i] = sizes[i]
     e = 0
-    for t in range(n_edges):
+    for s in range(n_edges):
+        t = order[s]
         ra = _find(parent, edge_a[t])
         rb = _find(parent, edge_b[t])
         if ra == rb:

@@ -257,12 +257,13 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     dist, idx = nearest_centres(balls, k)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
     edge_lo, edge_hi, weight = _density.graph_edges(idx, dist, core)
+    del dist, idx                                   # the peak of memory is the sort below
     scale = max(float(weight.max()), float(balls.radii.max()))
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
-        edge_lo[by_weight], edge_hi[by_weight], weight[by_weight], balls.sizes)
+        edge_lo, edge_hi, weight, by_weight, balls.sizes)
     labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
                                      scale * 1e-12)
     labels = _density.attach_noise(labels, ea, eb)
