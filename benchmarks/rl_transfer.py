@@ -357,7 +357,8 @@ def main():
                         help="stage 1 checkpoints and run directories (not committed)")
     parser.add_argument("--report", action="store_true", help="only build the tables and figures")
     parser.add_argument("--quick", action="store_true", help="1 seed, 2000 + 2000 steps, temporary dirs")
-    parser.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
+    parser.add_argument("--no-write", action="store_true",
+                        help="do not touch RESULTS.md and the figures")
     args = parser.parse_args()
     _provenance()
     figures = HERE / "figures"
@@ -365,6 +366,8 @@ def main():
         if args.quick:
             args.results, args.cache, figures = Path(tmp) / "results", Path(tmp) / "cache", Path(tmp)
             args.seeds, args.pretrain_steps, args.finetune_steps = 1, 2000, 2000
+        if args.no_write:                 # the committed figures stay as they are, too
+            figures = Path(tmp)
         for pair in [] if args.report else args.pairs:
             default = PAIRS[pair][1]
             steps = (args.pretrain_steps or default, args.finetune_steps or default)
