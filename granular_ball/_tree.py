@@ -148,28 +148,20 @@ def _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radi
         if gap_a > gap_c:         # the nearer sphere is opened first
             a, c = c, a
             gap_a, gap_c = gap_c, gap_a
-        if left[c] < 0:           # a leaf's sphere is its centre: its gap is the distance
-            k = ratio(gap_c, b_radius[t_ball[c]] if use_radii else 1.0)
-            if k < best or (k == best and t_ball[c] < best_ball):
-                best = k
-                best_ball = t_ball[c]
-        else:
-            k = ratio(max(0.0, gap_c), t_max_u[c] if use_radii else 1.0)
-            if k <= best:
-                top += 1
-                stack[top] = c
-                keys[top] = k
-        if left[a] < 0:
-            k = ratio(gap_a, b_radius[t_ball[a]] if use_radii else 1.0)
-            if k < best or (k == best and t_ball[a] < best_ball):
-                best = k
-                best_ball = t_ball[a]
-        else:
-            k = ratio(max(0.0, gap_a), t_max_u[a] if use_radii else 1.0)
-            if k <= best:
-                top += 1
-                stack[top] = a
-                keys[top] = k
+        for side in range(2):     # the farther child first, so the nearer one is popped first
+            child = c if side == 0 else a
+            gap = gap_c if side == 0 else gap_a
+            if left[child] < 0:   # a leaf's sphere is its centre: its gap is the distance
+                bound = ratio(gap, b_radius[t_ball[child]] if use_radii else 1.0)
+                if bound < best or (bound == best and t_ball[child] < best_ball):
+                    best = bound
+                    best_ball = t_ball[child]
+            else:
+                bound = ratio(max(0.0, gap), t_max_u[child] if use_radii else 1.0)
+                if bound <= best:
+                    top += 1
+                    stack[top] = child
+                    keys[top] = bound
     return best, best_ball
 
 
