@@ -350,6 +350,8 @@ def main():
     parser.add_argument("--pairs", nargs="+", choices=sorted(PAIRS), default=["gridmaze-td3"])
     parser.add_argument("--rows", nargs="+", choices=list(ROWS), default=list(DEFAULT_ROWS))
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="run seeds first-seed .. seeds - 1 only (to share a grid among processes)")
     parser.add_argument("--pretrain-steps", type=int, help="steps of stage 1 (default: the pair's)")
     parser.add_argument("--finetune-steps", type=int, help="steps of stage 2 (default: the pair's)")
     parser.add_argument("--results", type=Path, default=HERE / "results")
@@ -373,7 +375,7 @@ def main():
             steps = (args.pretrain_steps or default, args.finetune_steps or default)
             tag = f"{pair}_{steps[0] // 1000}k+{steps[1] // 1000}k"
             for row in args.rows:
-                for seed in range(args.seeds):
+                for seed in range(args.first_seed, args.seeds):
                     path = args.results / tag / row / f"seed{seed}.json"
                     if path.exists():
                         continue
