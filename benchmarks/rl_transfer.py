@@ -127,14 +127,15 @@ def diagnose(trainer, seed):
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
     scopes = SCOPES if approx.segmenter == "gb" else (approx.segmenter,)
     out = {"probe_transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
-           "mc_return_mean": float(returns.mean())}
+           "mc_return_mean": float(returns.mean()), "mc_return_sd": float(returns.std())}
     for scope in scopes:
         regressor = copy.copy(approx.regressor)
         if approx.segmenter == "gb":
             regressor.scope = scope
         y = regressor.predict(Z)
         out[scope] = {"r_hat_r2": _r2(rewards, y[:, 0]), "r_hat_mae": float(np.abs(rewards - y[:, 0]).mean()),
-                      "q_hat_r2": _r2(returns, y[:, 1]), "q_hat_bias": float((y[:, 1] - returns).mean())}
+                      "q_hat_r2": _r2(returns, y[:, 1]), "q_hat_bias": float((y[:, 1] - returns).mean()),
+                      "q_hat_sd": float(y[:, 1].std())}
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
     out["critic"] = {"q_r2": _r2(returns, critic), "q_bias": float((critic - returns).mean())}
     return out
@@ -305,16 +306,18 @@ def _diagnostic_lines(rows):
         out += ["", (f"diagnostics, {when}, {len(diags)} seeds, {diags[0]['probe_transitions']}+ probe "
                 "transitions each (R^2: 1 perfect, 0 = predicting the mean; n/a where the probe "
                  "saw no reward, so the truth has no variance):"), "",
-                "| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat |",
-                "|---|---:|---:|---:|---:|"]
+                ("| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat | "
+                 "sd of Q_hat over the probe |"),
+                "|---|---:|---:|---:|---:|---:|"]
         for scope in SCOPES:
             if scope in diags[0]:
                 d = [x[scope] for x in diags]
                 out.append(f"| balls, scope {scope} | {_ms([x['r_hat_r2'] for x in d])} | "
                            f"{_ms([x['r_hat_mae'] for x in d])} | {_ms([x['q_hat_r2'] for x in d])} | "
-                           f"{_ms([x['q_hat_bias'] for x in d])} |")
+                           f"{_ms([x['q_hat_bias'] for x in d])} | {_ms([x.get('q_hat_sd', np.nan) for x in d])} |")
         out.append(f"| the agent's critic Q(s, a) | | | {_ms([x['critic']['q_r2'] for x in diags])} | "
-                   f"{_ms([x['critic']['q_bias'] for x in diags])} |")
+                   f"{_ms([x['critic']['q_bias'] for x in diags])} | |")
+        out.append(f"| (the MC return itself) | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} |")
     return out
 
 
