@@ -125,7 +125,8 @@ def test_density_merge_matches_reference_for_any_graph_size(k):
     assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k), expected)
 
 
-@pytest.mark.parametrize("kind,n,d,eta", CASES + [("normal", 1500, 16, 3), ("duplicates", 400, 12, 2)])
+@pytest.mark.parametrize("kind,n,d,eta", [c for c in CASES if c[1] > c[3]]    # more than one ball
+                         + [("normal", 1500, 16, 3), ("duplicates", 400, 12, 2)])
 @pytest.mark.parametrize("block_size", [1, 7, 512])
 @pytest.mark.parametrize("k", [1, 15])
 def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkeypatch):
@@ -133,8 +134,6 @@ def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkey
     monkeypatch.setattr(balls_module, "BLOCK_SIZE", block_size)
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
     k = min(k, balls.n_balls - 1)
-    if k == 0:
-        pytest.skip("one ball: no neighbours")
     dist, idx = nearest_centres(balls, k, workers=3)
     all_dist, nbrs = ref.nearest_centres(balls.centers, k)
     m = balls.n_balls
