@@ -2,6 +2,7 @@
 
 import numba
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import _density, _knn, _merge, _split, _tree
 from ._parallel import run_parts
@@ -218,8 +219,10 @@ BLOCK_SIZE = 512
 
 
 def nearest_centres(balls, k, workers=None):
-    """(distances, ids), each M x (k + 1): every ball itself first, then its k nearest other
-    ball centres, nearest first, ties to the smaller id. Below ``BLOCK_SEARCH_FEATURES``
+    """(distances, ids), each M x (k + 1): every ball itself and its k nearest other ball
+    centres, nearest first (``_density._others`` finds the ball itself where a coinciding
+    centre comes before it). The block search puts the ball first and breaks ties to the
+    smaller id; cKDTree's order among ties is its own. Below ``BLOCK_SEARCH_FEATURES``
     dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s against 3.2 s for the
     default 16 on the 161k balls of 1e6 x 8 blobs), from there on the block search of ``_knn``.
     On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s (blocks), 12 dims 6.9 s
@@ -238,8 +241,6 @@ def nearest_centres(balls, k, workers=None):
     best_i = np.full((m, k), -1, dtype=np.int64)
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
             np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes])
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(1, user_api="blas"):  # threaded BLAS inside 2 threads: 12.4 s, not 4.5 s
         run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, best_d, best_i))
     return np.hstack([np.zeros((m, 1)), best_d]), np.hstack([np.arange(m)[:, None], best_i])
