@@ -57,51 +57,75 @@ def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
 
 
 @njit(cache=True)
-def graph_edges(nbr_idx, nbr_dist, core):
-    """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
-    ``_others``) once, as (lo, hi) with lo < hi and weight max(|c_i - c_j|, core_i, core_j),
-    in (lo, hi) order (a stable sort by weight then gives the order Kruskal takes)."""
-    m = nbr_idx.shape[0]
-    k = nbr_idx.shape[1] - 1
-    cols = np.empty(k, dtype=np.int64)
-    count = np.zeros(m + 1, dtype=np.int64)
-    for i in range(m):
-        for r in _others(nbr_idx, i, k, cols):
-            count[min(i, nbr_idx[i, r]) + 1] += 1
-    start = np.cumsum(count)
-    fill = start[:-1].copy()
-    hi = np.empty(m * k, dtype=np.int64)
-    dist = np.empty(m * k)
-    for i in range(m):
-        for r in _others(nbr_idx, i, k, cols):
-            j = nbr_idx[i, r]
-            lo = min(i, j)
-            p = fill[lo]
-            while p > start[lo] and hi[p - 1] > max(i, j):     # insertion sort of lo's segment
-                hi[p] = hi[p - 1]
-                dist[p] = dist[p - 1]
-                p -= 1
-            hi[p] = max(i, j)
-            dist[p] = nbr_dist[i, r]
-            fill[lo] += 1
-    edge_lo = np.empty(m * k, dtype=np.int64)
-    e = 0
-    for lo in range(m):     # in place: hi and dist become the edges' hi and weight (e <= p)
-        for p in range(start[lo], start[lo + 1]):
-            if p > start[lo] and hi[p] == hi[p - 1]:
-                continue
-            edge_lo[e] = lo
-            hi[e] = hi[p]
-            dist[e] = max(dist[p], max(core[lo], core[hi[p]]))
-            e += 1
-    return edge_lo[:e], hi[:e], dist[:e]
+def _lists(nbr_idx, j, k, i):
+    """Whether i is among j's k nearest other balls (see ``_others``)."""
+    taken = 0
+    for r in range(nbr_idx.shape[1]):
+        if nbr_idx[j, r] != j and taken < k:
+            if nbr_idx[j, r] == i:
+                return True
+            taken += 1
+    return False
 
 
 @njit(cache=True)
-def spanning_hierarchy(edge_a, edge_b, edge_w, order, sizes):
-    """Kruskal's minimum spanning forest of the edges, taken in ``order`` (by ascending weight;
-    an index array, so that the edges are not copied in that order), and its single-linkage
-    hierarchy.
+def graph_edges(nbr_idx, nbr_dist, core):
+    """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
+    ``_others``) once, with weight max(|c_i - c_j|, core_i, core_j), grouped by lo = min(i, j)
+    and ordered by hi = max(i, j) within a group (a stable sort by weight then gives the order
+    Kruskal takes). Returns ``start`` (M + 1), ``hi`` and ``weight``: lo's edges are
+    ``start[lo]:start[lo + 1]``; ``hi`` has ``nbr_idx``'s dtype. A pair listed both ways is
+    taken from lo's list, and the arrays are sized to the pairs (not M k) before they are
+    filled, as they and the lists are the merge's peak of memory."""
+    m = nbr_idx.shape[0]
+    k = nbr_idx.shape[1] - 1
+    cols = np.empty(k, dtype=np.int64)
+    start = np.zeros(m + 1, dtype=np.int64)
+    for i in range(m):
+        for r in _others(nbr_idx, i, k, cols):
+            j = nbr_idx[i, r]
+            if j > i or not _lists(nbr_idx, j, k, i):
+                start[min(i, j) + 1] += 1
+    for lo in range(m):
+        start[lo + 1] += start[lo]
+    fill = start[:-1].copy()
+    hi = np.empty(start[m], dtype=nbr_idx.dtype)
+    weight = np.empty(start[m])
+    for i in range(m):
+        for r in _others(nbr_idx, i, k, cols):
+            j = nbr_idx[i, r]
+            if j < i and _lists(nbr_idx, j, k, i):
+                continue
+            lo = min(i, j)
+            p = fill[lo]
+            while p > start[lo] and hi[p - 1] > max(i, j):     # insertion sort of lo's group
+                hi[p] = hi[p - 1]
+                weight[p] = weight[p - 1]
+                p -= 1
+            hi[p] = max(i, j)
+            weight[p] = max(nbr_dist[i, r], max(core[i], core[j]))
+            fill[lo] += 1
+    return start, hi, weight
+
+
+@njit(cache=True)
+def _group(start, t):
+    """The group s with start[s] <= t < start[s + 1] (``start`` ascending, t < start[-1])."""
+    lo, hi = 0, start.shape[0] - 2
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if start[mid] <= t:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit(cache=True)
+def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
+    """Kruskal's minimum spanning forest of the edges of ``graph_edges`` (lo's edges are
+    ``start[lo]:start[lo + 1]``), taken in ``order`` (by ascending weight; an index array, so
+    that the edges are not copied in that order), and its single-linkage hierarchy.
 
     Returns the forest's edges (a, b) in order and the hierarchy: forest edge e makes internal
     node M + e, which joins nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at
@@ -122,12 +146,14 @@ def spanning_hierarchy(edge_a, edge_b, edge_w, order, sizes):
     e = 0
     for s in range(n_edges):
         t = order[s]
-        ra = _find(parent, edge_a[t])
-        rb = _find(parent, edge_b[t])
+        a = _group(start, t)
+        b = edge_hi[t]
+        ra = _find(parent, a)
+        rb = _find(parent, b)
         if ra == rb:
             continue
-        tree_a[e] = edge_a[t]
-        tree_b[e] = edge_b[t]
+        tree_a[e] = a
+        tree_b[e] = b
         left[e] = node_of[ra]
         right[e] = node_of[rb]
         height[e] = edge_w[t]

@@ -41,12 +41,13 @@ def blocks(left, right, first, stop, max_size):
 
 @njit(cache=True)
 def _offer(best_d, best_i, i, dist, j):
-    """Put (dist, j) into row i's sorted k-best list, if it belongs there."""
-    k = best_d.shape[1]
-    if dist > best_d[i, k - 1] or (dist == best_d[i, k - 1] and j >= best_i[i, k - 1]):
+    """Put (dist, j) into row i's sorted k-best list (columns 1 .. k; column 0 is the ball
+    itself), if it belongs there."""
+    k = best_d.shape[1] - 1
+    if dist > best_d[i, k] or (dist == best_d[i, k] and j >= best_i[i, k]):
         return
-    p = k - 1
-    while p > 0 and (best_d[i, p - 1] > dist or (best_d[i, p - 1] == dist and best_i[i, p - 1] > j)):
+    p = k
+    while p > 1 and (best_d[i, p - 1] > dist or (best_d[i, p - 1] == dist and best_i[i, p - 1] > j)):
         best_d[i, p] = best_d[i, p - 1]
         best_i[i, p] = best_i[i, p - 1]
         p -= 1
@@ -82,10 +83,10 @@ def _sift_down(keys, ids, i, n):
 @njit(cache=True, nogil=True)
 def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, best_d, best_i):
     """For the balls of blocks ``part, part + parts, ...``: their k nearest other centres
-    (k = ``best_d.shape[1]``), written into rows of ``best_d`` (inf-filled) and ``best_i``.
-    ``sq`` holds |c|^2 of each centre."""
+    (k = ``best_d.shape[1] - 1``), written into columns 1 .. k of their rows of ``best_d``
+    (inf-filled) and ``best_i``. ``sq`` holds |c|^2 of each centre."""
     n_blocks = b_first.shape[0]
-    k = best_d.shape[1]
+    k = best_d.shape[1] - 1
     bound = np.empty(n_blocks)              # a min-heap of the blocks' lower bounds from A
     ids = np.empty(n_blocks, dtype=np.int64)
     for A in range(part, n_blocks, parts):
@@ -100,7 +101,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, bes
         while left > 0:
             worst = 0.0
             for i in range(a0, a1):
-                worst = max(worst, best_d[i, k - 1])
+                worst = max(worst, best_d[i, k])
             if bound[0] > worst:
                 break
             B = ids[0]
@@ -110,12 +111,12 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, bes
             b0, b1 = b_first[B], b_stop[B]
             dots = C[a0:a1] @ C[b0:b1].T
             for i in range(a0, a1):
-                if np.sqrt(_sq_dist(C, i, b_center, B)) - b_radius[B] > best_d[i, k - 1]:
+                if np.sqrt(_sq_dist(C, i, b_center, B)) - b_radius[B] > best_d[i, k]:
                     continue
-                limit = best_d[i, k - 1] ** 2
+                limit = best_d[i, k] ** 2
                 for j in range(b0, b1):
                     screen = sq[i] + sq[j] - 2.0 * dots[i - a0, j - b0]
                     if j == i or screen > limit * (1.0 + _MARGIN) + _MARGIN * (sq[i] + sq[j]):
                         continue
                     _offer(best_d, best_i, i, np.sqrt(_sq_dist(C, i, C, j)), j)
-                    limit = best_d[i, k - 1] ** 2
+                    limit = best_d[i, k] ** 2

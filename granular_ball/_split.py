@@ -177,21 +177,14 @@ def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, cap
 
 
 @njit(cache=True, nogil=True)
-def split_nodes(Xw, order, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
-                split_test, split_iterations):
-    """Try to split each of the given nodes (disjoint row ranges ``lo[f]:hi[f]``) in turn.
-
-    Returns per node: accepted, mid, (u1, b1, u2, b2), (f1, f2), and the children's centres.
+def split_nodes(Xw, order, lo, hi, center, radius, bound, far, part, parts, min_capacity,
+                capacity_mode, split_test, split_iterations, accepted, mids, stats, fars, c1s, c2s):
+    """Try to split each of the nodes ``part, part + parts, ...`` of a level (disjoint row
+    ranges ``lo[f]:hi[f]``) in turn, writing its row f of the outputs: accepted, mid,
+    (u1, b1, u2, b2), (f1, f2), and the children's centres. Threads that take the other parts
+    write the other rows of the same arrays.
     """
-    width = lo.shape[0]
-    d = Xw.shape[1]
-    accepted = np.zeros(width, dtype=np.bool_)
-    mids = np.empty(width, dtype=np.int64)
-    stats = np.empty((width, 4))
-    fars = np.empty((width, 2), dtype=np.int64)
-    c1s = np.empty((width, d))
-    c2s = np.empty((width, d))
-    for f in range(width):
+    for f in range(part, lo.shape[0], parts):
         ok, mid, u1, b1, f1, u2, b2, f2 = _split_node(
             Xw, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], min_capacity,
             capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
@@ -203,4 +196,3 @@ def split_nodes(Xw, order, lo, hi, center, radius, bound, far, min_capacity, cap
         stats[f, 3] = b2
         fars[f, 0] = f1
         fars[f, 1] = f2
-    return accepted, mids, stats, fars, c1s, c2s

@@ -5,6 +5,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import _density, _knn, _merge, _split, _tree
+from ._memory import release_free_memory
 from ._parallel import run_parts
 
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
@@ -36,7 +37,8 @@ class GranularBalls:
     ball_labels : ndarray of shape (M,)
         Cluster of each ball after the merge (Eq. 14).
     tree_* : ndarray
-        The split tree (T nodes, parents before children): children ``tree_left`` and
+        The split tree (T nodes, parents before children, the M leaves last and in ball
+        order, so that ``centers`` is a view of ``tree_center``): children ``tree_left`` and
         ``tree_right`` (-1 at a leaf), bounding spheres ``tree_center`` with ``tree_bound``
         (around the rows) or ``tree_center_bound`` (around the ball centres),
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
@@ -55,12 +57,22 @@ class GranularBalls:
         self.tree_center = tree_center
         self.tree_bound = tree_bound
         self.tree_ball = tree_ball
-        self.leaves = np.flatnonzero(tree_ball >= 0)[np.argsort(tree_ball[tree_ball >= 0])]
-        self.centers = tree_center[self.leaves]
+        self.leaves = np.flatnonzero(tree_ball >= 0)
+        self.centers = tree_center[self.leaves[0]:]     # a view: the leaves come last
         self.tree_center_bound = _tree.center_bound(tree_left, tree_right, tree_center, tree_ball)
         self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
         self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
         self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        del state["centers"]                          # a view of tree_center, not pickled twice
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if "centers" not in state:
+            self.centers = self.tree_center[self.leaves[0]:]
 
     def _on_leaves(self, ball_values, fill):
         out = np.full(self.tree_left.shape[0], fill, dtype=ball_values.dtype)
@@ -97,18 +109,34 @@ class GranularBalls:
 
 def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0):
     """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13)."""
-    n = X.shape[0]
     points = np.array(X, order="C", copy=True)
-    order = np.arange(n, dtype=np.int64)
-    lo, left, right, center, radius, bound = split_tree(
-        points, order, int(min_capacity), CAPACITY_MODES[capacity_mode], SPLIT_TESTS[split_test],
-        int(split_iterations))
+    order = np.arange(X.shape[0], dtype=np.int64)
+    tree = split_tree(points, order, int(min_capacity), CAPACITY_MODES[capacity_mode],
+                      SPLIT_TESTS[split_test], int(split_iterations))
+    release_free_memory()           # the levels' temporaries (``_memory``)
+    balls = GranularBalls(points, order, *_leaves_last(X.shape[0], *tree))
+    del tree
+    release_free_memory()           # the tree before it was renumbered
+    return balls
+
+
+def _leaves_last(n, lo, left, right, center, radius, bound):
+    """The tree over ``n`` rows renumbered: its inner nodes in their order, then its leaves in ball order (so
+    parents still come before children, and the ball centres are a view of the tree's).
+    Returns GranularBalls' offsets, radii, left, right, center, bound and tree_ball."""
     leaves = np.flatnonzero(left < 0)
     leaves = leaves[np.argsort(lo[leaves], kind="stable")]
-    tree_ball = np.full(left.shape[0], -1, dtype=np.int64)
-    tree_ball[leaves] = np.arange(leaves.shape[0])
-    offsets = np.append(lo[leaves], n).astype(np.int64)
-    return GranularBalls(points, order, offsets, radius[leaves], left, right, center, bound, tree_ball)
+    old_id = np.concatenate([np.flatnonzero(left >= 0), leaves])
+    new_id = np.empty_like(old_id)
+    new_id[old_id] = np.arange(old_id.shape[0])
+    left, right = left[old_id], right[old_id]
+    inner = left >= 0
+    left[inner], right[inner] = new_id[left[inner]], new_id[right[inner]]
+    first_leaf = old_id.shape[0] - leaves.shape[0]
+    tree_ball = np.arange(old_id.shape[0], dtype=np.int64) - first_leaf
+    tree_ball[:first_leaf] = -1
+    offsets = np.append(lo[leaves], n)
+    return offsets, radius[leaves], left, right, center[old_id], bound[old_id], tree_ball
 
 
 def split_tree(points, order, min_capacity, capacity_mode, split_test, split_iterations,
@@ -133,13 +161,9 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     blocks, n_nodes = [], 1
     while True:
         width = level["lo"].shape[0]
-        parts = min(workers, width)
-        chunks = [[np.ascontiguousarray(level[key][w::parts]) for key in _NODE_KEYS]
-                  for w in range(parts)]
-        done = run_parts(parts, lambda w, chunks=chunks: _split.split_nodes(
-            points, order, *chunks[w], min_capacity, capacity_mode, split_test, split_iterations))
-        accepted, mid, stats, fars, c1, c2 = (np.concatenate([r[i] for r in done])[_unstride(width, parts)]
-                                              for i in range(6))
+        accepted, mid, stats, fars, c1, c2 = _split_level(
+            points, order, level, min(workers, width),
+            (min_capacity, capacity_mode, split_test, split_iterations))
         left = np.full(width, -1, np.int64)
         right = np.full(width, -1, np.int64)
         k = int(accepted.sum())
@@ -155,16 +179,23 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
                  "radius": _pairs(stats[accepted, 0], stats[accepted, 2]),
                  "bound": _pairs(stats[accepted, 1], stats[accepted, 3]),
                  "far": _pairs(fars[accepted, 0], fars[accepted, 1])}
-    return tuple(np.concatenate([blk[key] for blk in blocks])
+    # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key.
+    return tuple(np.concatenate([blk.pop(key) for blk in blocks])
                  for key in ("lo", "left", "right", "center", "radius", "bound"))
 
 
 _NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far")
 
 
-def _unstride(width, parts):
-    """The permutation that puts ``concatenate([a[w::parts] for w in range(parts)])`` back in order."""
-    return np.argsort(np.concatenate([np.arange(w, width, parts) for w in range(parts)]), kind="stable")
+def _split_level(points, order, level, parts, rules):
+    """``_split.split_nodes`` over the nodes of one level, in ``parts`` threads that write
+    disjoint rows of the same outputs: accepted, mid, stats, fars and the children's centres."""
+    width, d = level["lo"].shape[0], points.shape[1]
+    out = (np.zeros(width, dtype=np.bool_), np.empty(width, dtype=np.int64), np.empty((width, 4)),
+           np.empty((width, 2), dtype=np.int64), np.empty((width, d)), np.empty((width, d)))
+    nodes = [level[key] for key in _NODE_KEYS]
+    run_parts(parts, lambda w: _split.split_nodes(points, order, *nodes, w, parts, *rules, *out))
+    return out
 
 
 def _pairs(first, second):
@@ -216,34 +247,43 @@ def extent_scale(n_features):
 GRAPH_NEIGHBORS = 15  # k of the density merge's graph over the balls
 BLOCK_SEARCH_FEATURES = 12  # from this width on, ``nearest_centres`` searches by blocks
 BLOCK_SIZE = 512
+QUERY_ROWS = 8192  # balls per cKDTree query
 
 
 def nearest_centres(balls, k, workers=None):
     """(distances, ids), each M x (k + 1): every ball itself and its k nearest other ball
     centres, nearest first (``_density._others`` finds the ball itself where a coinciding
-    centre comes before it). The block search puts the ball first and breaks ties to the
-    smaller id; cKDTree's order among ties is its own. Below ``BLOCK_SEARCH_FEATURES``
-    dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s against 3.2 s for the
-    default 16 on the 161k balls of 1e6 x 8 blobs), from there on the block search of ``_knn``.
-    On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s (blocks), 12 dims 6.9 s
-    against 3.9 s, 32 dims 33 s against 4.5 s."""
+    centre comes before it); ids are int32 below 2**31 balls. The block search puts the ball
+    first and breaks ties to the smaller id; cKDTree's order among ties is its own. Below
+    ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s
+    against 3.2 s for the default 16 on the 161k balls of 1e6 x 8 blobs), ``QUERY_ROWS`` balls
+    at a time, so that its int64 ids never exist for all balls at once; from there on the block
+    search of ``_knn``. On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s
+    (blocks), 12 dims 6.9 s against 3.9 s, 32 dims 33 s against 4.5 s."""
     workers = numba.get_num_threads() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
+    idx = np.empty((m, k + 1), dtype=np.int32 if m < 2**31 else np.int64)
     if centers.shape[1] < BLOCK_SEARCH_FEATURES:
         # Imported here, not at the top: scipy.spatial is 0.2 s of a 1 s import.
         from scipy.spatial import cKDTree
 
-        dist, idx = cKDTree(centers, leafsize=64).query(centers, k + 1, workers=workers)
-        return dist, idx.astype(np.int64, copy=False)
+        tree = cKDTree(centers, leafsize=64)
+        dist = np.empty((m, k + 1))
+        for start in range(0, m, QUERY_ROWS):
+            stop = min(start + QUERY_ROWS, m)
+            dist[start:stop], idx[start:stop] = tree.query(centers[start:stop], k + 1, workers=workers)
+        return dist, idx
     first, stop = _tree.subtree_ball_range(balls.tree_left, balls.tree_right, balls.tree_ball)
     nodes = _knn.blocks(balls.tree_left, balls.tree_right, first, stop, BLOCK_SIZE)
-    best_d = np.full((m, k), np.inf)
-    best_i = np.full((m, k), -1, dtype=np.int64)
+    dist = np.full((m, k + 1), np.inf)
+    dist[:, 0] = 0.0
+    idx[:, 1:] = -1
+    idx[:, 0] = np.arange(m)
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
             np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes])
     with threadpool_limits(1, user_api="blas"):  # threaded BLAS inside 2 threads: 12.4 s, not 4.5 s
-        run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, best_d, best_i))
-    return np.hstack([np.zeros((m, 1)), best_d]), np.hstack([np.arange(m)[:, None], best_i])
+        run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
+    return dist, idx
 
 
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS):
@@ -257,14 +297,16 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
         return np.zeros(m, dtype=np.int64)
     dist, idx = nearest_centres(balls, k)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
-    edge_lo, edge_hi, weight = _density.graph_edges(idx, dist, core)
-    del dist, idx                                   # the peak of memory is the sort below
+    start, edge_hi, weight = _density.graph_edges(idx, dist, core)
+    del dist, idx                                   # the peak of memory was the edges' build
+    release_free_memory()
     scale = max(float(weight.max()), float(balls.radii.max()))
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
-        edge_lo, edge_hi, weight, by_weight, balls.sizes)
+        start, edge_hi, weight, by_weight, balls.sizes)
+    del start, edge_hi, weight, by_weight
     labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
                                      scale * 1e-12)
     labels = _density.attach_noise(labels, ea, eb)

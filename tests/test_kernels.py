@@ -1,11 +1,13 @@
 """Each kernel against the plain NumPy reference of tests/reference.py, on random data."""
 
+import pickle
+
 import numpy as np
 import pytest
 import reference as ref
 from helpers import ball_sets, canonical, same_partition
 
-from granular_ball import GranularBallClustering, GranularBallRegressor
+from granular_ball import GranularBallClustering, GranularBallRegressor, _density
 from granular_ball import balls as balls_module
 from granular_ball.balls import (
     merge_by_density,
@@ -123,6 +125,59 @@ def test_density_merge_matches_reference_for_any_graph_size(k):
     balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=k)
     assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k), expected)
+
+
+def _graph_edges_reference(idx, dist, core):
+    """The balls' graph from its definition: j among i's first k listed balls other than i, each
+    pair once as (lo, hi) with the distance from lo's list when both list it, in (lo, hi) order."""
+    k = idx.shape[1] - 1
+    weight = {}
+    for i in range(idx.shape[0]):
+        for r in [r for r in range(k + 1) if idx[i, r] != i][:k]:
+            j = int(idx[i, r])
+            pair = (min(i, j), max(i, j))
+            if pair not in weight or i == pair[0]:
+                weight[pair] = max(dist[i, r], core[i], core[j])
+    pairs = sorted(weight)
+    start = np.searchsorted([lo for lo, _ in pairs], np.arange(idx.shape[0] + 1))
+    return start, np.array([hi for _, hi in pairs]), np.array([weight[p] for p in pairs])
+
+
+@pytest.mark.parametrize("kind,n,d,eta", [c for c in CASES if c[1] > c[3]])
+@pytest.mark.parametrize("k", [1, 4, 15])
+def test_graph_edges_match_their_definition(kind, n, d, eta, k):
+    balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=10)).balls_
+    k = min(k, balls.n_balls - 1)
+    dist, idx = nearest_centres(balls, k)
+    core = _density.core_distances(idx, dist, balls.sizes, balls.radii, eta)
+    for got, expected in zip(_density.graph_edges(idx, dist, core),
+                             _graph_edges_reference(idx, dist, core)):
+        np.testing.assert_array_equal(got, expected)
+
+
+def test_centres_queried_in_slices_match_one_query(monkeypatch):
+    balls = GranularBallClustering(min_capacity=3).fit(random_data("duplicates", 900, 3, seed=11)).balls_
+    whole = nearest_centres(balls, 6)
+    monkeypatch.setattr(balls_module, "QUERY_ROWS", 7)
+    for got, expected in zip(nearest_centres(balls, 6), whole):
+        np.testing.assert_array_equal(got, expected)
+    assert whole[1].dtype == np.int32
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+def test_tree_holds_its_leaves_last_in_ball_order(kind, n, d, eta):
+    balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=12)).balls_
+    t, m = balls.tree_left.shape[0], balls.n_balls
+    np.testing.assert_array_equal(balls.tree_ball, np.r_[np.full(t - m, -1), np.arange(m)])
+    inner = np.flatnonzero(balls.tree_left >= 0)
+    assert np.all(balls.tree_left[inner] > inner) and np.all(balls.tree_right[inner] > inner)
+    assert np.all(balls.tree_left[t - m:] < 0)
+    children = np.sort(np.r_[balls.tree_left[inner], balls.tree_right[inner]])
+    np.testing.assert_array_equal(children, np.arange(1, t))      # each node but the root once
+    for b in (balls, pickle.loads(pickle.dumps(balls))):
+        assert np.shares_memory(b.centers, b.tree_center)
+        np.testing.assert_array_equal(b.centers, balls.tree_center[t - m:])
+        np.testing.assert_allclose(b.centers, [X.mean(axis=0) for X in np.split(b.points, b.offsets[1:-1])])
 
 
 @pytest.mark.parametrize("kind,n,d,eta", [c for c in CASES if c[1] > c[3]]    # more than one ball
