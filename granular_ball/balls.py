@@ -121,9 +121,9 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
 
 
 def _leaves_last(n, lo, left, right, center, radius, bound):
-    """The tree over ``n`` rows renumbered: its inner nodes in their order, then its leaves in ball order (so
-    parents still come before children, and the ball centres are a view of the tree's).
-    Returns GranularBalls' offsets, radii, left, right, center, bound and tree_ball."""
+    """The tree over ``n`` rows renumbered: its inner nodes in their order, then its leaves in
+    ball order (so parents still come before children, and the ball centres are a view of the
+    tree's). Returns GranularBalls' offsets, radii, left, right, center, bound and tree_ball."""
     leaves = np.flatnonzero(left < 0)
     leaves = leaves[np.argsort(lo[leaves], kind="stable")]
     old_id = np.concatenate([np.flatnonzero(left >= 0), leaves])
