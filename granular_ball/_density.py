@@ -147,7 +147,7 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
     for s in range(n_edges):
         t = order[s]
         a = _group(start, t)
-        b = edge_hi[t]
+        b = np.int64(edge_hi[t])        # one type for both: _find compiles once (0.1 s)
         ra = _find(parent, a)
         rb = _find(parent, b)
         if ra == rb:
@@ -213,8 +213,8 @@ def excess_of_mass(left, right, height, mass, core, min_cluster_size, floor):
     for t in range(n_nodes - 1, -1, -1):     # pushed in reverse, so trees are taken in id order
         if has_parent[t]:
             continue
-        if mass[t] < min_cluster_size:
-            _fall_out(t, 0, m, left, right, ball_cluster, walk)
+        if mass[t] < min_cluster_size:      # np.int64(0): a literal 0 compiles _fall_out twice
+            _fall_out(t, np.int64(0), m, left, right, ball_cluster, walk)
             continue
         c = 0
         if n_big > 1:
@@ -313,7 +313,9 @@ def attach_noise(labels, edge_a, edge_b):
             ra, rb = rb, ra
         parent[rb] = ra
         size[ra] += size[rb]
-    n_labels = labels.max() + 1
+    n_labels = 0
+    for i in range(m):      # a loop: labels.max() costs 0.6 s of compile
+        n_labels = max(n_labels, labels[i] + 1)
     out = np.empty(m, dtype=np.int64)
     for i in range(m):
         r = i

@@ -46,11 +46,29 @@ def range_stats(Xw, lo, hi, center):
 def range_mean(Xw, lo, hi):
     """Centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
     d = Xw.shape[1]
-    c = np.zeros(d)
+    c = _zeros(d)
     for i in range(lo, hi):
         for k in range(d):
             c[k] += Xw[i, k]
-    return c / (hi - lo)
+    return _divided(c, hi - lo)
+
+
+@njit(cache=True)
+def _zeros(d):
+    """A float64 vector of zeros, by a loop: numba's np.zeros and its array-by-scalar division
+    (see ``_divided``) are slow to compile."""
+    out = np.empty(d)
+    for k in range(d):
+        out[k] = 0.0
+    return out
+
+
+@njit(cache=True)
+def _divided(a, n):
+    """``a / n``, in place."""
+    for k in range(a.shape[0]):
+        a[k] /= n
+    return a
 
 
 @njit(cache=True)
@@ -100,8 +118,8 @@ def refine_seeds(Xw, lo, hi, s1, s2, iterations):
     """Up to ``iterations`` 2-means (Lloyd) steps from the seeds; stops early when a side empties."""
     d = Xw.shape[1]
     for _ in range(iterations):
-        sum1 = np.zeros(d)
-        sum2 = np.zeros(d)
+        sum1 = _zeros(d)
+        sum2 = _zeros(d)
         n1 = 0
         for i in range(lo, hi):
             if _nearer_first(Xw, i, s1, s2):
@@ -114,8 +132,8 @@ def refine_seeds(Xw, lo, hi, s1, s2, iterations):
         n2 = hi - lo - n1
         if n1 == 0 or n2 == 0:
             break
-        s1 = sum1 / n1
-        s2 = sum2 / n2
+        s1 = _divided(sum1, n1)
+        s2 = _divided(sum2, n2)
     return s1, s2
 
 
@@ -126,8 +144,8 @@ def two_way_partition(Xw, order, lo, hi, s1, s2):
     Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's centres.
     """
     d = Xw.shape[1]
-    sum1 = np.zeros(d)
-    sum2 = np.zeros(d)
+    sum1 = _zeros(d)
+    sum2 = _zeros(d)
     i = lo
     j = hi - 1
     while i <= j:
@@ -141,9 +159,7 @@ def two_way_partition(Xw, order, lo, hi, s1, s2):
             _swap_rows(Xw, order, i, j)
             j -= 1
     mid = i
-    c1 = sum1 / max(mid - lo, 1)
-    c2 = sum2 / max(hi - mid, 1)
-    return mid, c1, c2
+    return mid, _divided(sum1, max(mid - lo, 1)), _divided(sum2, max(hi - mid, 1))
 
 
 @njit(cache=True)
