@@ -13,6 +13,15 @@ from ._tree import knn_in_cluster, nearest_ratio_ball, scan_rows
 SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
 SCOPE_GLOBAL = 2
+_NO_ROW = np.iinfo(np.int64).max    # the index of an empty slot in a k-best list
+
+
+@njit(cache=True)
+def _load_row(Q, i, q):
+    """Row i of ``Q`` into the float64 buffer ``q`` (a loop: no allocation per query, and no
+    ``astype`` to compile)."""
+    for t in range(q.shape[0]):
+        q[t] = Q[i, t]
 
 
 @njit(cache=True, nogil=True)
@@ -22,8 +31,9 @@ def assign_balls(Q, start, stop, out, left, right, t_center, t_center_bound, t_m
     (Eq. 16)."""
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
+    q = np.empty(Q.shape[1])
     for i in range(start, stop):
-        q = Q[i].astype(np.float64)
+        _load_row(Q, i, q)
         out[i] = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball,
                                     b_radius, stack, keys)
 
@@ -43,12 +53,16 @@ def scoped_kneighbors(
     k = dist.shape[1]
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
+    q = np.empty(Q.shape[1])
+    best_d = np.empty(k)
+    best_i = np.empty(k, dtype=np.int64)
     for i in range(start, stop):
-        q = Q[i].astype(np.float64)
+        _load_row(Q, i, q)
         b = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius,
                                stack, keys)
-        best_d = np.full(k, np.inf)
-        best_i = np.full(k, np.iinfo(np.int64).max)
+        for j in range(k):
+            best_d[j] = np.inf
+            best_i[j] = _NO_ROW
         lab = ball_labels[b]
         if scope == SCOPE_BALL and offsets[b + 1] - offsets[b] >= k:
             scan_rows(q, Xs, order, offsets[b], offsets[b + 1], best_d, best_i)

@@ -172,12 +172,13 @@ def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_rad
     When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
     ball with the nearest centre is returned instead.
     """
+    # np.bool_: literal True and False would compile the search twice (0.5 s)
     best, ball = _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                                   True, stack, keys)
+                                   np.bool_(True), stack, keys)
     if best < _INF:
         return ball
     return _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                             False, stack, keys)[1]
+                             np.bool_(False), stack, keys)[1]
 
 
 @njit(cache=True)
