@@ -1,12 +1,11 @@
 """GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
 
-import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import _density, _knn, _merge, _split, _tree
 from ._memory import release_free_memory
-from ._parallel import run_parts
+from ._parallel import run_parts, thread_count
 
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
@@ -146,13 +145,13 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
     them (0: the paper's split). A node may split when it holds at least
     ``max(min_capacity, 2)`` rows and its rows are not all identical. The nodes of a level hold
-    disjoint row ranges, so ``workers`` threads split them (default: numba's thread count); new
+    disjoint row ranges, so ``workers`` threads split them (default: ``_parallel.thread_count``); new
     nodes are numbered in the level's order, so the tree does not depend on how many.
     ``points`` (n, d) and ``order`` (n,) are permuted in place. Returns the tree over its T nodes
     (parents before children): ``lo``, ``left``, ``right`` (-1 at a leaf), ``center`` (T, d),
     ``radius`` (mean distance) and ``bound`` (largest distance).
     """
-    workers = numba.get_num_threads() if workers is None else int(workers)
+    workers = thread_count() if workers is None else int(workers)
     n = points.shape[0]
     center = _split.range_mean(points, 0, n)
     u, b, f = _split.range_stats(points, 0, n, center)
@@ -208,10 +207,10 @@ def _pairs(first, second):
 
 def merge_overlapping(balls, radius_scale=1.0, workers=None):
     """Cluster of each ball by Eq. 14, as connected components, with every radius multiplied
-    by ``radius_scale`` (1: the paper). The walks run in ``workers`` threads (default: numba's
-    thread count); the result does not depend on how many."""
+    by ``radius_scale`` (1: the paper). The walks run in ``workers`` threads (default:
+    ``_parallel.thread_count``); the result does not depend on how many."""
     b = balls
-    workers = numba.get_num_threads() if workers is None else int(workers)
+    workers = thread_count() if workers is None else int(workers)
     radii = b.radii * radius_scale
     min_u = _tree.subtree_min(b.tree_left, b.tree_right, b._on_leaves(radii, np.inf))
     max_u = b.tree_max_u * radius_scale
@@ -260,7 +259,7 @@ def nearest_centres(balls, k, workers=None):
     at a time, so that its int64 ids never exist for all balls at once; from there on the block
     search of ``_knn``. On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s
     (blocks), 12 dims 6.9 s against 3.9 s, 32 dims 33 s against 4.5 s."""
-    workers = numba.get_num_threads() if workers is None else int(workers)
+    workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
     idx = np.empty((m, k + 1), dtype=np.int32 if m < 2**31 else np.int64)
     if centers.shape[1] < BLOCK_SEARCH_FEATURES:

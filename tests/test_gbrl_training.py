@@ -184,3 +184,19 @@ def test_ppo_runs_both_stages_on_a_discrete_space():
     trainer.pretrain()
     trainer.finetune()
     assert trainer.stage == "done" and trainer.approximator.n_segments > 1
+
+
+def test_the_balls_keep_torch_on_its_configured_threads():
+    """numba.get_num_threads() launches numba's OpenMP layer, which set the process's OpenMP
+    threads, torch's libgomp included, to every core once torch had started: a one-thread TD3
+    then ran its updates on two. In a fresh process, as that happens once per process."""
+    import subprocess
+    import sys
+
+    code = ("import torch; torch.set_num_threads(1); torch.get_num_threads(); import numpy as np; "
+            "from granular_ball import GranularBallClustering, GranularBallRegressor; "
+            "X = np.random.default_rng(0).normal(size=(20000, 5)); "
+            "GranularBallClustering().fit(X).kneighbors(X, 2); "
+            "GranularBallRegressor().fit(X, X[:, 0]).predict(X); print(torch.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "1"
