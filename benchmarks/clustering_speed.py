@@ -211,7 +211,7 @@ def measure(args):
     out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
            "versions": {"numpy": np.__version__, "numba": numba.__version__, "sklearn": sklearn.__version__,
                         "scipy": scipy.__version__},
-           "threads": {"numba": numba.get_num_threads(),
+           "threads": {"numba": numba.config.NUMBA_NUM_THREADS,     # what granular_ball uses
                        "openmp/blas": sorted({(i["internal_api"], i["num_threads"]) for i in threadpool_info()})},
            "cap_s": cap, "date": time.strftime("%Y-%m-%d"), "fits": {}}
     out["bandwidth"] = bandwidth()
