@@ -57,14 +57,11 @@ def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
 
 
 @njit(cache=True)
-def _lists(nbr_idx, j, k, i):
-    """Whether i is among j's k nearest other balls (see ``_others``)."""
-    taken = 0
-    for r in range(nbr_idx.shape[1]):
-        if nbr_idx[j, r] != j and taken < k:
-            if nbr_idx[j, r] == i:
-                return True
-            taken += 1
+def _lists(nbr_idx, j, k, i, cols):
+    """Whether i is among j's k nearest other balls (``_others``, into the buffer ``cols``)."""
+    for r in _others(nbr_idx, j, k, cols):
+        if nbr_idx[j, r] == i:
+            return True
     return False
 
 
@@ -80,11 +77,12 @@ def graph_edges(nbr_idx, nbr_dist, core):
     m = nbr_idx.shape[0]
     k = nbr_idx.shape[1] - 1
     cols = np.empty(k, dtype=np.int64)
+    cols_j = np.empty(k, dtype=np.int64)
     start = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
         for r in _others(nbr_idx, i, k, cols):
             j = nbr_idx[i, r]
-            if j > i or not _lists(nbr_idx, j, k, i):
+            if j > i or not _lists(nbr_idx, j, k, i, cols_j):
                 start[min(i, j) + 1] += 1
     for lo in range(m):
         start[lo + 1] += start[lo]
@@ -94,7 +92,7 @@ def graph_edges(nbr_idx, nbr_dist, core):
     for i in range(m):
         for r in _others(nbr_idx, i, k, cols):
             j = nbr_idx[i, r]
-            if j < i and _lists(nbr_idx, j, k, i):
+            if j < i and _lists(nbr_idx, j, k, i, cols_j):
                 continue
             lo = min(i, j)
             p = fill[lo]

@@ -46,21 +46,11 @@ def range_stats(Xw, lo, hi, center):
 def range_mean(Xw, lo, hi):
     """Centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
     d = Xw.shape[1]
-    c = _zeros(d)
+    c = np.zeros(d)
     for i in range(lo, hi):
         for k in range(d):
             c[k] += Xw[i, k]
     return _divided(c, hi - lo)
-
-
-@njit(cache=True)
-def _zeros(d):
-    """A float64 vector of zeros, by a loop: numba's np.zeros and its array-by-scalar division
-    (see ``_divided``) are slow to compile."""
-    out = np.empty(d)
-    for k in range(d):
-        out[k] = 0.0
-    return out
 
 
 @njit(cache=True)
@@ -118,8 +108,8 @@ def refine_seeds(Xw, lo, hi, s1, s2, iterations):
     """Up to ``iterations`` 2-means (Lloyd) steps from the seeds; stops early when a side empties."""
     d = Xw.shape[1]
     for _ in range(iterations):
-        sum1 = _zeros(d)
-        sum2 = _zeros(d)
+        sum1 = np.zeros(d)
+        sum2 = np.zeros(d)
         n1 = 0
         for i in range(lo, hi):
             if _nearer_first(Xw, i, s1, s2):
@@ -144,8 +134,8 @@ def two_way_partition(Xw, order, lo, hi, s1, s2):
     Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's centres.
     """
     d = Xw.shape[1]
-    sum1 = _zeros(d)
-    sum2 = _zeros(d)
+    sum1 = np.zeros(d)
+    sum2 = np.zeros(d)
     i = lo
     j = hi - 1
     while i <= j:

@@ -1,5 +1,8 @@
 """Algorithm 1's loops: the reward-free guarantee, determinism, checkpoints, clear errors."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -190,9 +193,6 @@ def test_the_balls_keep_torch_on_its_configured_threads():
     """numba.get_num_threads() launches numba's OpenMP layer, which set the process's OpenMP
     threads, torch's libgomp included, to every core once torch had started: a one-thread TD3
     then ran its updates on two. In a fresh process, as that happens once per process."""
-    import subprocess
-    import sys
-
     code = ("import torch; torch.set_num_threads(1); torch.get_num_threads(); import numpy as np; "
             "from granular_ball import GranularBallClustering, GranularBallRegressor; "
             "X = np.random.default_rng(0).normal(size=(20000, 5)); "
