@@ -8,7 +8,8 @@ depend on how the rows are cut.
 import numpy as np
 from numba import njit
 
-from ._tree import knn_in_cluster, nearest_ratio_ball, scan_rows
+from ._kdtree import nearest_ratio_ball
+from ._tree import knn_in_cluster, scan_rows
 
 SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
@@ -25,41 +26,40 @@ def _load_row(Q, i, q):
 
 
 @njit(cache=True, nogil=True)
-def assign_balls(Q, start, stop, out, left, right, t_center, t_center_bound, t_max_u, t_ball,
-                 b_radius, depth):
+def assign_balls(Q, start, stop, out, ratio_tree, depth):
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
-    (Eq. 16)."""
+    (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth."""
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
     for i in range(start, stop):
         _load_row(Q, i, q)
-        out[i] = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball,
-                                    b_radius, stack, keys)
+        out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys)
 
 
 @njit(cache=True, nogil=True)
 def scoped_kneighbors(
-    Q, start, stop, dist, idx, scope, left, right, t_center, t_bound, t_center_bound, t_max_u,
-    t_ball, t_cluster, b_radius, ball_labels, cluster_sizes, offsets, Xs, order, depth,
+    Q, start, stop, dist, idx, scope, ratio_tree, ratio_depth, left, right, t_center, t_bound,
+    t_ball, t_cluster, ball_labels, cluster_sizes, offsets, Xs, order, depth,
 ):
     """For rows ``start:stop`` of ``Q``: the k nearest training rows within the query's ball, its
     cluster, or all rows (k = ``dist.shape[1]``).
 
-    The query's ball is the one of Eq. 16. The scope widens when it holds fewer than k rows:
-    ball -> the ball's cluster -> all rows, so every query gets k neighbours (k <= n).
+    The query's ball is the one of Eq. 16 (``ratio_tree``, of depth ``ratio_depth``); the rows
+    are searched in the split tree (``left`` ... ``order``, of depth ``depth``). The scope
+    widens when it holds fewer than k rows: ball -> the ball's cluster -> all rows, so every
+    query gets k neighbours (k <= n).
     Writes distances ascending to ``dist`` and original row indices to ``idx``.
     """
     k = dist.shape[1]
-    stack = np.empty(depth + 2, dtype=np.int64)
-    keys = np.empty(depth + 2)
+    stack = np.empty(max(depth, ratio_depth) + 2, dtype=np.int64)
+    keys = np.empty(max(depth, ratio_depth) + 2)
     q = np.empty(Q.shape[1])
     best_d = np.empty(k)
     best_i = np.empty(k, dtype=np.int64)
     for i in range(start, stop):
         _load_row(Q, i, q)
-        b = nearest_ratio_ball(q, left, right, t_center, t_center_bound, t_max_u, t_ball, b_radius,
-                               stack, keys)
+        b = nearest_ratio_ball(q, ratio_tree, stack, keys)
         for j in range(k):
             best_d[j] = np.inf
             best_i[j] = _NO_ROW

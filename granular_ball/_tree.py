@@ -11,8 +11,6 @@ Euclidean, computed in float64.
 import numpy as np
 from numba import njit
 
-_INF = np.inf
-
 
 @njit(cache=True)
 def subtree_max(left, right, leaf_value):
@@ -61,7 +59,7 @@ def subtree_common(left, right, leaf_value):
 def center_bound(left, right, t_center, t_ball):
     """For each node, the largest distance from its centre to a ball centre below it.
 
-    The ratio search and the merge look for ball centres, not rows, so this sphere (0 at a
+    The merge and the block search look for ball centres, not rows, so this sphere (0 at a
     leaf) bounds them more tightly than the rows' ``bound``.
     """
     n_nodes = left.shape[0]
@@ -105,80 +103,6 @@ def _dist(q, X, i):
         t = q[k] - X[i, k]
         s += t * t
     return np.sqrt(s)
-
-
-@njit(cache=True)
-def ratio(dist, u):
-    """Distance-radius ratio |z - c| / u of Eq. 16, with u = 0 read as: 0 at the centre, else inf."""
-    if u > 0.0:
-        return dist / u
-    return 0.0 if dist == 0.0 else _INF
-
-
-@njit(cache=True)
-def _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, use_radii,
-                      stack, keys):
-    """(smallest ratio, its ball) over all balls; with ``use_radii`` False every radius is 1,
-    so the ratio is the distance to the centre. Ties: the smallest ball id.
-
-    Depth first, each node's distance computed once, when its parent is opened: a leaf's ratio
-    is then exact (its sphere is its centre), an inner node goes on the stack with its lower
-    bound in ``keys``, the lower of two siblings on top.
-    """
-    best = _INF
-    best_ball = -1
-    top = 0
-    stack[0] = 0
-    keys[0] = 0.0
-    while top >= 0:
-        t = stack[top]
-        key = keys[top]
-        top -= 1
-        if key > best:
-            continue
-        if left[t] < 0:           # the root is the only leaf that gets here
-            b = t_ball[t]
-            best = ratio(_dist(q, t_center, t), b_radius[b] if use_radii else 1.0)
-            best_ball = b
-            continue
-        a = left[t]
-        c = right[t]
-        gap_a = _dist(q, t_center, a) - t_bound[a]
-        gap_c = _dist(q, t_center, c) - t_bound[c]
-        if gap_a > gap_c:         # the nearer sphere is opened first
-            a, c = c, a
-            gap_a, gap_c = gap_c, gap_a
-        for side in range(2):     # the farther child first, so the nearer one is popped first
-            child = c if side == 0 else a
-            gap = gap_c if side == 0 else gap_a
-            if left[child] < 0:   # a leaf's sphere is its centre: its gap is the distance
-                bound = ratio(gap, b_radius[t_ball[child]] if use_radii else 1.0)
-                if bound < best or (bound == best and t_ball[child] < best_ball):
-                    best = bound
-                    best_ball = t_ball[child]
-            else:
-                bound = ratio(max(0.0, gap), t_max_u[child] if use_radii else 1.0)
-                if bound <= best:
-                    top += 1
-                    stack[top] = child
-                    keys[top] = bound
-    return best, best_ball
-
-
-@njit(cache=True)
-def nearest_ratio_ball(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius, stack, keys):
-    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
-
-    When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
-    ball with the nearest centre is returned instead.
-    """
-    # np.bool_: literal True and False would compile the search twice (0.5 s)
-    best, ball = _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                                   np.bool_(True), stack, keys)
-    if best < _INF:
-        return ball
-    return _min_ratio_search(q, left, right, t_center, t_bound, t_max_u, t_ball, b_radius,
-                             np.bool_(False), stack, keys)[1]
 
 
 @njit(cache=True)

@@ -1,12 +1,15 @@
 """GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
 
+from functools import cached_property
+
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from . import _density, _knn, _merge, _split, _tree
+from . import _density, _kdtree, _knn, _merge, _split, _tree
 from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
+RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
 
@@ -42,6 +45,9 @@ class GranularBalls:
         (around the rows) or ``tree_center_bound`` (around the ball centres),
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
         node) and ``tree_cluster`` (the cluster all balls below a node share, else -1).
+    ratio_tree, ratio_depth : tuple of ndarray, int
+        The k-d tree over the ball centres that Eq. 16's search runs in (``_kdtree``), with
+        leaves of ``RATIO_LEAF_SIZE`` centres, and its depth; built on first use.
     """
 
     def __init__(self, points, order, offsets, radii, tree_left, tree_right, tree_center,
@@ -72,6 +78,15 @@ class GranularBalls:
         self.__dict__.update(state)
         if "centers" not in state:
             self.centers = self.tree_center[self.leaves[0]:]
+
+    @cached_property
+    def ratio_tree(self):
+        return _kdtree.build(np.ascontiguousarray(self.centers, dtype=np.float64),
+                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE)
+
+    @cached_property
+    def ratio_depth(self):
+        return int(_tree.tree_depth(self.ratio_tree[0], self.ratio_tree[1]))
 
     def _on_leaves(self, ball_values, fill):
         out = np.full(self.tree_left.shape[0], fill, dtype=ball_values.dtype)

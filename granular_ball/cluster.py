@@ -138,9 +138,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X = self._query(X)
         b = self.balls_
         out = np.empty(X.shape[0], dtype=np.int64)
+        tree, depth = b.ratio_tree, b.ratio_depth
         run_rows(X.shape[0], lambda start, stop: _assign.assign_balls(
-            X, start, stop, out, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound,
-            b.tree_max_u, b.tree_ball, b.radii, b.tree_depth))
+            X, start, stop, out, tree, depth))
         return out
 
     def predict(self, X):
@@ -198,9 +198,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         n_q = X.shape[0]
         dist = np.empty((n_q, int(n_neighbors)))
         idx = np.empty((n_q, int(n_neighbors)), dtype=np.int64)
+        tree, depth = b.ratio_tree, b.ratio_depth
         run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
-            X, start, stop, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
-            b.tree_center, b.tree_bound, b.tree_center_bound, b.tree_max_u, b.tree_ball,
-            b.tree_cluster, b.radii, b.ball_labels, b.cluster_sizes, b.offsets, b.points, b.order,
-            b.tree_depth), min_rows=1024)
+            X, start, stop, dist, idx, SCOPES[scope], tree, depth, b.tree_left, b.tree_right,
+            b.tree_center, b.tree_bound, b.tree_ball, b.tree_cluster, b.ball_labels,
+            b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth), min_rows=1024)
         return dist, idx

@@ -7,7 +7,12 @@ import pytest
 import reference as ref
 from helpers import ball_sets, canonical, same_partition
 
-from granular_ball import GranularBallClustering, GranularBallRegressor, _density
+from granular_ball import (
+    GranularBallClustering,
+    GranularBallRegressor,
+    _density,
+    _kdtree,
+)
 from granular_ball import balls as balls_module
 from granular_ball.balls import (
     merge_by_density,
@@ -198,15 +203,83 @@ def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkey
     np.testing.assert_array_equal(nearest_centres(balls, k, workers=1)[1], idx)
 
 
+@pytest.mark.parametrize("kind,n,d", [("normal", 500, 3), ("duplicates", 300, 2), ("uniform", 9, 1),
+                                      ("blobs", 2000, 8)])
+@pytest.mark.parametrize("leaf_size", [1, 2, 5, 32])
+def test_ratio_tree_boxes_and_radii_hold_their_centres(kind, n, d, leaf_size):
+    rng = np.random.default_rng(13)
+    centers = random_data(kind, n, d, seed=13)
+    radii = rng.uniform(size=n) * (rng.uniform(size=n) > 0.2)      # a fifth are 0
+    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = _kdtree.build(
+        centers, radii, leaf_size)
+    np.testing.assert_array_equal(np.sort(ball), np.arange(n))
+    np.testing.assert_array_equal(center, centers[ball])
+    np.testing.assert_array_equal(radius, radii[ball])
+    inner = np.flatnonzero(left >= 0)
+    assert np.all(left[inner] > inner) and np.all(right[inner] > inner)
+    np.testing.assert_array_equal(np.sort(np.r_[left[inner], right[inner]]), np.arange(1, len(left)))
+    np.testing.assert_array_equal(lo[left[inner]], lo[inner])
+    np.testing.assert_array_equal(hi[left[inner]], lo[right[inner]])
+    np.testing.assert_array_equal(hi[right[inner]], hi[inner])
+    leaves = np.flatnonzero(left < 0)
+    assert np.all(hi[leaves] - lo[leaves] <= leaf_size)
+    assert n <= leaf_size or np.all(hi[leaves] - lo[leaves] >= leaf_size // 2)
+    for t in range(len(left)):
+        np.testing.assert_array_equal(box_min[t], center[lo[t]:hi[t]].min(axis=0))
+        np.testing.assert_array_equal(box_max[t], center[lo[t]:hi[t]].max(axis=0))
+        assert max_u[t] == radius[lo[t]:hi[t]].max()
+    for t in inner:               # the cut is at the median of the widest coordinate
+        dim = np.argmax(box_max[t] - box_min[t])
+        a, b = left[t], right[t]
+        assert center[lo[a]:hi[a], dim].max() <= center[lo[b]:hi[b], dim].min()
+        assert hi[a] - lo[a] == (hi[t] - lo[t]) // 2
+
+
+def test_ratio_tree_box_distance_is_the_distance_to_the_box():
+    rng = np.random.default_rng(14)
+    box_min = rng.normal(size=(50, 3))
+    box_max = box_min + rng.uniform(size=(50, 3)) * (rng.uniform(size=(50, 3)) > 0.3)
+    for q in rng.normal(size=(40, 3)) * 2:
+        expected = np.linalg.norm(q - np.clip(q, box_min, box_max), axis=1)
+        got = [_kdtree._box_distance(q, box_min, box_max, t) for t in range(50)]
+        np.testing.assert_allclose(got, expected, rtol=1e-14, atol=0)
+
+
+@pytest.mark.parametrize("leaf_size", [1, 2, 5, 64])
+def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
+    # Centres on a shuffled integer grid, equal radii: a query at a half-integer point is at
+    # the same ratio from 2 or 4 centres, exactly.
+    rng = np.random.default_rng(15)
+    grid = np.stack(np.meshgrid(np.arange(7.0), np.arange(6.0)), axis=-1).reshape(-1, 2)
+    centers = np.ascontiguousarray(grid[rng.permutation(len(grid))])
+    radii = np.where(rng.uniform(size=len(grid)) < 0.15, 0.0, 1.0)
+    tree = _kdtree.build(centers, radii, leaf_size)
+    depth = 64
+    Q = np.r_[np.stack(np.meshgrid(np.arange(-0.5, 7), np.arange(-0.5, 6)), -1).reshape(-1, 2),
+              centers[:10]]
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
+    np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
+    zero = np.zeros_like(radii)                     # every ratio inf off the centres
+    tree = _kdtree.build(centers, zero, leaf_size)
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
+    np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
+
+
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
-def test_assignment_matches_reference(kind, n, d, eta):
+@pytest.mark.parametrize("leaf_size", [1, 3, 32])
+def test_assignment_matches_reference(kind, n, d, eta, leaf_size, monkeypatch):
+    monkeypatch.setattr(balls_module, "RATIO_LEAF_SIZE", leaf_size)
     X = random_data(kind, n, d, seed=3)
-    Q = random_data(kind, 200, d, seed=4) * 1.5
     gbc = GranularBallClustering(min_capacity=eta).fit(X)
     balls = gbc.balls_
+    Q = random_data(kind, 200, d, seed=4) * 1.5
+    Q[:20] = X[np.arange(20) % n]                                    # training rows
+    Q[20:30] = balls.centers[np.arange(10) % balls.n_balls]          # ball centres
     expected = ref.assign(Q, balls.centers, balls.radii)
     np.testing.assert_array_equal(gbc.predict_ball(Q), expected)
     np.testing.assert_array_equal(gbc.predict(Q), balls.ball_labels[expected])
+    np.testing.assert_array_equal(gbc.predict_ball(Q.astype(np.float32)),
+                                  ref.assign(Q.astype(np.float32), balls.centers, balls.radii))
 
 
 def test_assignment_with_zero_radius_balls():
