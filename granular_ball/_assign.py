@@ -39,27 +39,27 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth):
 
 @njit(cache=True, nogil=True)
 def scoped_kneighbors(
-    Q, start, stop, dist, idx, scope, ratio_tree, ratio_depth, left, right, t_center, t_bound,
-    t_ball, t_cluster, ball_labels, cluster_sizes, offsets, Xs, order, depth,
+    Q, start, stop, query_ball, dist, idx, scope, left, right, t_center, t_bound, t_ball,
+    t_cluster, ball_labels, cluster_sizes, offsets, Xs, order, depth,
 ):
     """For rows ``start:stop`` of ``Q``: the k nearest training rows within the query's ball, its
     cluster, or all rows (k = ``dist.shape[1]``).
 
-    The query's ball is the one of Eq. 16 (``ratio_tree``, of depth ``ratio_depth``); the rows
-    are searched in the split tree (``left`` ... ``order``, of depth ``depth``). The scope
-    widens when it holds fewer than k rows: ball -> the ball's cluster -> all rows, so every
-    query gets k neighbours (k <= n).
+    ``query_ball`` holds each query's ball (Eq. 16, ``assign_balls``); the rows are searched in
+    the split tree (``left`` ... ``order``, of depth ``depth``). The scope widens when it holds
+    fewer than k rows: ball -> the ball's cluster -> all rows, so every query gets k neighbours
+    (k <= n).
     Writes distances ascending to ``dist`` and original row indices to ``idx``.
     """
     k = dist.shape[1]
-    stack = np.empty(max(depth, ratio_depth) + 2, dtype=np.int64)
-    keys = np.empty(max(depth, ratio_depth) + 2)
+    stack = np.empty(depth + 2, dtype=np.int64)
+    keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
     best_d = np.empty(k)
     best_i = np.empty(k, dtype=np.int64)
     for i in range(start, stop):
         _load_row(Q, i, q)
-        b = nearest_ratio_ball(q, ratio_tree, stack, keys)
+        b = query_ball[i]
         for j in range(k):
             best_d[j] = np.inf
             best_i[j] = _NO_ROW

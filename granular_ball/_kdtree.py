@@ -22,22 +22,19 @@ from ._tree import _dist
 _INF = np.inf
 
 
-@njit(cache=True)
-def _node_count(m, leaf_size):
-    """Nodes of the tree over m centres: a range of more than ``leaf_size`` is halved."""
-    count = 0
-    sizes = np.empty(128, dtype=np.int64)   # a stack of range sizes, one per level at most 2
-    top = 0
-    sizes[0] = m
-    while top >= 0:
-        s = sizes[top]
-        top -= 1
-        count += 1
-        if s > leaf_size:
-            sizes[top + 1] = s // 2
-            sizes[top + 2] = s - s // 2
-            top += 2
-    return count
+def node_count(m, leaf_size):
+    """Nodes of the tree over m centres: a range of more than ``leaf_size`` is halved, so each
+    level holds ranges of at most two sizes (plain Python, memoised by size)."""
+    counts = {}
+
+    def count(s):
+        if s <= leaf_size:
+            return 1
+        if s not in counts:
+            counts[s] = 1 + count(s // 2) + count(s - s // 2)
+        return counts[s]
+
+    return count(m)
 
 
 @njit(cache=True)
@@ -73,18 +70,20 @@ def _select(perm, X, dim, lo, hi, kth):
 
 
 @njit(cache=True)
-def build(centers, radii, leaf_size):
+def build(centers, radii, leaf_size, n_nodes):
     """The k-d tree over ``centers`` (M x d) with ``radii`` (M), leaves of at most
-    ``leaf_size`` centres (see the module docstring for the tuple)."""
+    ``leaf_size`` centres, ``n_nodes = node_count(M, leaf_size)`` nodes (see the module
+    docstring for the tuple)."""
     m, d = centers.shape
-    n_nodes = _node_count(m, leaf_size)
     left = np.empty(n_nodes, dtype=np.int64)
     right = np.empty(n_nodes, dtype=np.int64)
     lo = np.empty(n_nodes, dtype=np.int64)
     hi = np.empty(n_nodes, dtype=np.int64)
     box_min = np.empty((n_nodes, d))
     box_max = np.empty((n_nodes, d))
-    perm = np.arange(m)
+    perm = np.empty(m, dtype=np.int64)
+    for p in range(m):
+        perm[p] = p
     lo[0] = 0
     hi[0] = m
     n = 1
@@ -101,7 +100,7 @@ def build(centers, radii, leaf_size):
             left[t] = -1
             right[t] = -1
             continue
-        dim = 0
+        dim = np.int64(0)         # not 0: a literal would compile _select twice
         for k in range(1, d):
             if box_max[t, k] - box_min[t, k] > box_max[t, dim] - box_min[t, dim]:
                 dim = k
@@ -207,8 +206,9 @@ def nearest_ratio_ball(q, tree, stack, keys):
     ball with the nearest centre is returned instead. ``stack`` and ``keys`` hold at least the
     tree's depth + 1 entries.
     """
-    # np.bool_: literal True and False would compile the search twice (0.5 s)
-    best, ball = _min_ratio_search(q, tree, np.bool_(True), stack, keys)
-    if best < _INF:
-        return ball
-    return _min_ratio_search(q, tree, np.bool_(False), stack, keys)[1]
+    use_radii = np.bool_(True)    # not True: a literal would compile the search twice
+    while True:                   # one call site: the search is inlined once
+        best, ball = _min_ratio_search(q, tree, use_radii, stack, keys)
+        if best < _INF or not use_radii:
+            return ball
+        use_radii = np.bool_(False)

@@ -82,7 +82,8 @@ class GranularBalls:
     @cached_property
     def ratio_tree(self):
         return _kdtree.build(np.ascontiguousarray(self.centers, dtype=np.float64),
-                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE)
+                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE,
+                             _kdtree.node_count(self.n_balls, RATIO_LEAF_SIZE))
 
     @cached_property
     def ratio_depth(self):

@@ -135,7 +135,10 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         A zero radius counts as a ratio of 0 at the centre and inf elsewhere; when every ratio
         is inf the ball with the nearest centre is taken.
         """
-        X = self._query(X)
+        return self._predict_ball(self._query(X))
+
+    def _predict_ball(self, X):
+        """predict_ball on rows already validated."""
         b = self.balls_
         out = np.empty(X.shape[0], dtype=np.int64)
         tree, depth = b.ratio_tree, b.ratio_depth
@@ -198,9 +201,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         n_q = X.shape[0]
         dist = np.empty((n_q, int(n_neighbors)))
         idx = np.empty((n_q, int(n_neighbors)), dtype=np.int64)
-        tree, depth = b.ratio_tree, b.ratio_depth
+        query_ball = self._predict_ball(X)
         run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
-            X, start, stop, dist, idx, SCOPES[scope], tree, depth, b.tree_left, b.tree_right,
+            X, start, stop, query_ball, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
             b.tree_center, b.tree_bound, b.tree_ball, b.tree_cluster, b.ball_labels,
             b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth), min_rows=1024)
         return dist, idx

@@ -211,7 +211,7 @@ def test_ratio_tree_boxes_and_radii_hold_their_centres(kind, n, d, leaf_size):
     centers = random_data(kind, n, d, seed=13)
     radii = rng.uniform(size=n) * (rng.uniform(size=n) > 0.2)      # a fifth are 0
     left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = _kdtree.build(
-        centers, radii, leaf_size)
+        centers, radii, leaf_size, _kdtree.node_count(n, leaf_size))
     np.testing.assert_array_equal(np.sort(ball), np.arange(n))
     np.testing.assert_array_equal(center, centers[ball])
     np.testing.assert_array_equal(radius, radii[ball])
@@ -253,14 +253,14 @@ def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     grid = np.stack(np.meshgrid(np.arange(7.0), np.arange(6.0)), axis=-1).reshape(-1, 2)
     centers = np.ascontiguousarray(grid[rng.permutation(len(grid))])
     radii = np.where(rng.uniform(size=len(grid)) < 0.15, 0.0, 1.0)
-    tree = _kdtree.build(centers, radii, leaf_size)
+    tree = _kdtree.build(centers, radii, leaf_size, _kdtree.node_count(len(grid), leaf_size))
     depth = 64
     Q = np.r_[np.stack(np.meshgrid(np.arange(-0.5, 7), np.arange(-0.5, 6)), -1).reshape(-1, 2),
               centers[:10]]
     got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
     zero = np.zeros_like(radii)                     # every ratio inf off the centres
-    tree = _kdtree.build(centers, zero, leaf_size)
+    tree = _kdtree.build(centers, zero, leaf_size, _kdtree.node_count(len(grid), leaf_size))
     got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
 
