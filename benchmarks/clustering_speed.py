@@ -6,7 +6,9 @@ before the fit (the data included). A method that passes the time cap at a size 
 there and skipped at the larger sizes of that width. Also measured in the same run: predict
 and kneighbors throughput against scipy's cKDTree on the same centres and rows, the cold-cache
 compile and warm import times, the memory bandwidth (for the floor of the split), and the
-log-log slope of fit time in n. Threads: numba and OpenMP (KMeans) use all cores; DBSCAN and
+log-log slope of fit time in n. At 1e6 x 8, where the targets are stated, DBSCAN or HDBSCAN past
+the cap get one more fit capped at 25x the slower GB variant's time, to settle the 10x and 20x
+targets. Threads: numba and OpenMP (KMeans) use all cores; DBSCAN and
 HDBSCAN get n_jobs=-1; cKDTree queries get workers=-1.
 
     python benchmarks/clustering_speed.py --quick   # n 1e4, 1e5; d 2, 8; under 3 minutes
@@ -38,6 +40,9 @@ HERE = Path(__file__).resolve().parent
 METHODS = ("GB", "GB (Eq. 14)", "KMeans", "MiniBatchKMeans", "BisectingKMeans", "DBSCAN", "HDBSCAN", "NumPy reference")
 STARTUP_S = 5        # a fit's subprocess is stopped after cap + this (imports, loading the data)
 PASSES_PER_LEVEL = 7  # z2 search, 3 refinements, partition, two child statistics (_split.py)
+TARGET_N, TARGET_D = 1_000_000, 8   # the size the issue's targets are stated at
+GOALS = {"KMeans": 1.0, "DBSCAN": 10.0, "HDBSCAN": 20.0}  # peer time / GB time to reach there
+SETTLE = 25  # a peer past the cap there gets one fit capped at SETTLE x the slower GB's time
 
 
 # -- one fit, in a subprocess ---------------------------------------------------------------------
@@ -155,7 +160,8 @@ def _timed(fn):
 
 def compile_and_import():
     """Cold-cache compile (import and first fit, predict, kneighbors, regressor, and a 12-D fit
-    for the block search) and warm import, in subprocesses."""
+    for the block search) and warm import, in subprocesses; and the import of sklearn.base alone
+    (the estimators' base classes), the part of the import this package does not control."""
     probe = ("import time; t = time.perf_counter(); import granular_ball as g; import numpy as np; "
              "t1 = time.perf_counter(); X = np.random.default_rng(0).normal(size=(500, 3)); "
              "m = g.GranularBallClustering().fit(X); m.predict(X); m.kneighbors(X, 3); "
@@ -168,8 +174,12 @@ def compile_and_import():
                                     text=True, check=True).stdout.split()[1])
         warm = [subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
                                check=True).stdout.split() for _ in range(3)]
+    sklearn_probe = "import time; t = time.perf_counter(); import sklearn.base; print(time.perf_counter() - t)"
+    sklearn_import = [float(subprocess.run([sys.executable, "-c", sklearn_probe], capture_output=True,
+                                           text=True, check=True).stdout) for _ in range(3)]
     return {"cold_compile_s": cold, "warm_import_s": float(np.median([float(w[0]) for w in warm])),
-            "warm_first_calls_s": float(np.median([float(w[1]) for w in warm]))}
+            "warm_first_calls_s": float(np.median([float(w[1]) for w in warm])),
+            "sklearn_import_s": float(np.median(sklearn_import))}
 
 
 def queries(n_model, d, n_query=200_000):
@@ -196,6 +206,24 @@ def queries(n_model, d, n_query=200_000):
     tree = cKDTree(X)
     rows["cKDTree k=5 over all rows (tree built once)"] = rate(lambda: tree.query(Q, k=5, workers=-1))
     return rows, gb.balls_.n_balls
+
+
+def settle(fits, path, n_balls):
+    """At the target size, one more fit of each peer that the grid's cap left unsettled (no
+    time, and the cap over GB's time below the goal), capped at SETTLE x the slower GB's time."""
+    gb = [fits.get(f"{m}|{TARGET_N}|{TARGET_D}", {}).get("time") for m in ("GB", "GB (Eq. 14)")]
+    if None in gb:
+        return {}
+    cap = SETTLE * max(gb)
+    out = {}
+    for method in ("DBSCAN", "HDBSCAN"):
+        r = fits.get(f"{method}|{TARGET_N}|{TARGET_D}", {})
+        if "time" in r or "error" in r:
+            continue
+        result = run_fit(method, path, n_balls, cap + STARTUP_S) or {"timeout": True}
+        out[method] = dict(result, cap_s=cap)
+        print("settle", method, out[method], flush=True)
+    return out
 
 
 # -- the run --------------------------------------------------------------------------------------
@@ -240,6 +268,8 @@ def measure(args):
                         n_balls = result["balls"]
                     out["fits"][key] = result
                     print(key, result, flush=True)
+                if (n, d) == (TARGET_N, TARGET_D) and not args.quick:
+                    out["settle"] = settle(out["fits"], path, n_balls)
                 path.unlink()
     n_model = 100_000 if args.quick else 1_000_000
     out["queries"] = {}
@@ -310,8 +340,9 @@ def report(res):
                 lines.append(f"| {n:.0e} x {d} | {r['time']:.3g} | {floor:.3g} | {r['time'] / floor:.1f} |")
     c = res["compile"]
     lines += ["", (f"Cold-cache compile (import and the first fit, predict, kneighbors, regressor, a 12-D fit): "
-              f"{c['cold_compile_s']:.1f} s; warm import {c['warm_import_s']:.2f} s; warm import and first calls "
-              f"{c['warm_first_calls_s']:.2f} s (medians of 3 processes)."), ""]
+              f"{c['cold_compile_s']:.1f} s; warm import {c['warm_import_s']:.2f} s"
+              + (f" (importing sklearn.base alone: {c['sklearn_import_s']:.2f} s)" if "sklearn_import_s" in c else "")
+              + f"; warm import and first calls {c['warm_first_calls_s']:.2f} s (medians of 3 processes)."), ""]
     for d, q in res["queries"].items():
         lines += [(f"Queries against a {q['n_model']:.0e} x {d} model ({q['n_balls']} balls), 2e5 fresh points "
                   "from the same blobs, points/s (median of 3):"), "", "| query | points/s |", "|---|---:|"]
@@ -331,23 +362,29 @@ def _slope(points):
 
 def _targets(res):
     f = res["fits"]
-    if "time" not in f.get("GB|1000000|8", {}):
+    if "time" not in f.get(f"GB|{TARGET_N}|{TARGET_D}", {}):
         return []
     out = ["Targets (1e6 x 8 blobs), for the default (density merge) and for Eq. 14:", ""]
     for gb in ("GB", "GB (Eq. 14)"):
-        gb6, gb5 = f.get(f"{gb}|1000000|8", {}), f.get(f"{gb}|100000|8", {})
+        gb6, gb5 = f.get(f"{gb}|{TARGET_N}|{TARGET_D}", {}), f.get(f"{gb}|{TARGET_N // 10}|{TARGET_D}", {})
         if "time" not in gb6:
             continue
-        for method, goal in (("KMeans", 1.0), ("DBSCAN", 10.0), ("HDBSCAN", 20.0)):
-            r = f.get(f"{method}|1000000|8", {})
+        for method, goal in GOALS.items():
+            r = f.get(f"{method}|{TARGET_N}|{TARGET_D}", {})
+            cap, how = res["cap_s"], "the grid's"
+            if "time" not in r and method in res.get("settle", {}):
+                r = res["settle"][method]
+                cap, how = r["cap_s"], "a settling fit's"
             if "time" in r:
                 ratio = r["time"] / gb6["time"]
                 out.append(f"- {method} / {gb} fit time: {ratio:.2f} (target >= {goal:g}): "
                            f"{'met' if ratio >= goal else 'missed'}")
+            elif "error" in r:
+                out.append(f"- {method}: {r['error']} at this size (target >= {goal:g}): not settled")
             else:
-                bound = res["cap_s"] / gb6["time"]
+                bound = cap / gb6["time"]
                 verdict = "met" if bound >= goal else "not settled by this cap"
-                out.append(f"- {method}: past the {res['cap_s']} s cap, so more than {bound:.0f}x {gb} "
+                out.append(f"- {method}: past {how} {cap:.0f} s cap, so more than {bound:.0f}x {gb} "
                            f"(target >= {goal:g}): {verdict}")
         if "time" in gb5:
             g = gb6["time"] / gb5["time"]
