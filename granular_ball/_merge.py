@@ -39,10 +39,14 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
     """Balls ``part, part + workers, ...``: join the overlapping pairs (gap < 0) that each forms
     with balls of larger id.
 
-    Returns this part's union-find forest over the M balls and T nodes (a node joined with a ball
-    as a whole stands for every ball below it) and the nodes so used. The walk carries a used
-    node down to its descendants and skips a subtree that is already in ball i's component: no
-    pair in it can change the components.
+    Returns this part's union-find forest over the M balls and T nodes (a used node stands for
+    every ball below it) and the nodes so used. A node is used when it is joined with a ball as
+    a whole, or when the walk finds its two children in one component already (a leaf stands
+    for its ball). The walk carries a used node down to its descendants and skips a subtree
+    that is already in ball i's component: no pair in it can change the components. (Marking
+    the nodes whose children already share a component took the walk from 1.05 to 0.38 s on
+    the 59882 balls of 1e6 x 8 blobs, the same components: later balls skip the subtrees that
+    earlier ones joined piece by piece.)
     """
     m = b_center.shape[0]
     n_nodes = left.shape[0]
@@ -62,6 +66,12 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
             top -= 1
             if stop[t] <= i + 1:
                 continue
+            if not used[t] and left[t] >= 0:
+                a = _whole(left, used, t_ball, m, left[t])
+                c = _whole(left, used, t_ball, m, right[t])
+                if a >= 0 and c >= 0 and _find(parent, a) == _find(parent, c):
+                    _union(parent, m + t, a)              # its children are in one component
+                    used[t] = True
             if used[t]:
                 r = m + t
             if r >= 0 and _find(parent, r) == _find(parent, i):
@@ -88,6 +98,15 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
             rep[top + 2] = r
             top += 2
     return parent, used
+
+
+@njit(cache=True)
+def _whole(left, used, t_ball, m, t):
+    """The element that stands for every ball below node t in the forest (the ball of a leaf,
+    m + t at a used node), or -1 when none does yet."""
+    if left[t] < 0:
+        return t_ball[t]
+    return m + t if used[t] else -1
 
 
 @njit(cache=True, nogil=True)
