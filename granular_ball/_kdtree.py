@@ -6,7 +6,7 @@ gap to a sphere over the largest radius below) lets many far nodes through. A k-
 the median of the widest coordinate, with the box of its centres and the largest radius below
 each node, bounds the ratio of every ball below a node by (distance from z to the box) / (that
 radius). Measured on the 159k balls of 1e6 x 2 blobs, one thread: 0.30 million queries/s with
-the split tree, 1.0 million with this tree and leaves of 16 centres.
+the split tree, 1.0 to 1.1 million with this tree and leaves of 16 or 32 centres.
 
 The tree is a tuple ``(left, right, lo, hi, box_min, box_max, max_u, ball, center, radius)``:
 node children (-1 at a leaf, children after their parent), the range ``lo:hi`` of tree
