@@ -85,7 +85,7 @@ def sensitivity_table(suite):
     sizes = SENSITIVITY["min_cluster_size"]
     head = " | ".join("default" if s is None else str(s) for s in sizes)
     title = ("**Mean ARI of GB (density merge) by min_capacity (rows) and min_cluster_size "
-             "(columns; default: min(3 min_capacity, ceil(2 sqrt(n))))**")
+             "(columns; default: min(3 min_capacity, ceil(2 sqrt(n))), at least n / 1000)**")
     lines = [title, "",
              f"| min_capacity | {head} |", "|---" * (len(sizes) + 1) + "|"]
     for eta in SENSITIVITY["min_capacity"]:

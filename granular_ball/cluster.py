@@ -14,6 +14,12 @@ from .balls import CAPACITY_MODES, MERGE_RULES, SPLIT_TESTS, split_into_balls
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
 
 
+def default_min_cluster_size(n_samples, min_capacity):
+    """``min_cluster_size=None``'s value for n rows (see GranularBallClustering)."""
+    small = min(3 * min_capacity, int(np.ceil(2.0 * np.sqrt(n_samples))))
+    return max(small, int(np.ceil(n_samples / 1000)))
+
+
 class GranularBallClustering(ClusterMixin, BaseEstimator):
     """Granular-ball clustering: split the data into balls, merge overlapping balls.
 
@@ -51,10 +57,14 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "reject") to the figure in benchmarks/RESULTS.md, above HDBSCAN's.
     min_cluster_size : int or None, default=None
         Rows a cluster must hold under ``merge="density"`` (ignored by the other merges);
-        None: min(3 min_capacity, ceil(2 sqrt(n_samples))). 3 min_capacity is about 5 balls
-        (a "freeze" ball holds 6 rows on average at min_capacity 10), HDBSCAN's own default of
-        5 points counted in balls; the square root keeps the 17-row blobs of a 50-row set.
-        benchmarks/RESULTS.md shows how the quality suite moves with this value.
+        None: max(min(3 min_capacity, ceil(2 sqrt(n_samples))), ceil(n_samples / 1000)).
+        3 min_capacity is about 5 balls (a "freeze" ball holds 6 rows on average at
+        min_capacity 10), HDBSCAN's own default of 5 points counted in balls; the square root
+        keeps the 17-row blobs of a 50-row set; the floor of 0.1% of the rows (it acts from
+        30,000 rows on) keeps the excess of mass from choosing thousands of small dense
+        clusters inside large blobs, as it did with 30 rows (414 clusters on 1e5 x 2 blobs,
+        9106 on 1e6 x 2, where 10 centres make 3 to 5 groups). benchmarks/RESULTS.md shows
+        how the quality suite moves with this value.
 
     Attributes
     ----------
@@ -117,7 +127,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test,
                                  self.split_iterations)
         self.min_cluster_size_ = (
-            min(3 * self.min_capacity, int(np.ceil(2.0 * np.sqrt(X.shape[0]))))
+            default_min_cluster_size(X.shape[0], self.min_capacity)
             if self.min_cluster_size is None else self.min_cluster_size)
         balls.set_labels(MERGE_RULES[self.merge](balls, self.min_capacity, self.min_cluster_size_))
         self.balls_ = balls

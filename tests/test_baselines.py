@@ -5,9 +5,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from sklearn.cluster import DBSCAN, KMeans
+from sklearn.datasets import make_blobs
 from sklearn.metrics import adjusted_rand_score
 
 from granular_ball import GranularBallClustering
+from granular_ball.cluster import default_min_cluster_size
 
 MIN_CAPACITY = 10
 
@@ -85,3 +87,19 @@ def test_separated_blobs_in_one_dimension_nearly_always_agree():
 @given(separated_blobs(dims=st.just(1)))
 def test_separated_blobs_in_one_dimension_under_the_extent_merge(blobs):
     _agree_with_kmeans_and_dbscan(blobs, capacity_mode="reject", merge="extent")
+
+
+@pytest.mark.parametrize("n,expected", [(50, 15), (1500, 30), (30_000, 30), (30_001, 31),
+                                        (1_000_000, 1000)])
+def test_default_min_cluster_size_grows_with_large_inputs(n, expected):
+    assert default_min_cluster_size(n, 10) == expected
+
+
+def test_large_overlapping_blobs_do_not_break_into_dense_bits():
+    # 10 centres in 2 dimensions that overlap into a few groups: with a 30-row floor the excess
+    # of mass kept 414 small dense clusters inside them (KMeans with the true k finds 10).
+    X, y = make_blobs(100_000, 2, centers=10, random_state=1)
+    gbc = GranularBallClustering().fit(X)
+    assert gbc.min_cluster_size_ == 100
+    assert gbc.n_clusters_ <= 10
+    assert adjusted_rand_score(y, gbc.labels_) > 0.3
