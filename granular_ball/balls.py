@@ -259,7 +259,8 @@ def extent_scale(n_features):
     return (n_features + 1) / n_features
 
 
-GRAPH_NEIGHBORS = 15  # k of the density merge's graph over the balls
+GRAPH_NEIGHBORS = 8  # k of the density merge's graph over the balls: the quality suite's mean
+# ARI is the same for every k from 6 to 15, and 8 instead of 15 fits 1e6 x 8 blobs in 3.2 s, not 4.0
 BLOCK_SEARCH_FEATURES = 12  # from this width on, ``nearest_centres`` searches by blocks
 BLOCK_SIZE = 512
 QUERY_ROWS = 8192  # balls per cKDTree query

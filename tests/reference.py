@@ -129,7 +129,7 @@ def nearest_centres(centers, k):
     return dist, nbrs
 
 
-def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k=15):
+def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k):
     """The density merge (granular_ball/_density.py) from its definitions: core distances, the
     mutual-reachability graph of each ball's k nearest centres, Kruskal's forest, HDBSCAN's
     condensed tree and excess-of-mass selection with ball masses, noise joined along the forest."""

@@ -119,7 +119,8 @@ def test_merge_does_not_depend_on_the_number_of_workers(scale):
 def test_density_merge_matches_reference(kind, n, d, eta, capacity_mode, min_cluster_size):
     balls = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode).fit(
         random_data(kind, n, d, seed=7)).balls_
-    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, eta, min_cluster_size)
+    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, eta, min_cluster_size,
+                                 k=balls_module.GRAPH_NEIGHBORS)
     got = merge_by_density(balls, eta, min_cluster_size)
     assert same_partition(got, expected)
     assert got[0] == 0 and set(got.tolist()) == set(range(got.max() + 1))
