@@ -209,8 +209,9 @@ def queries(n_model, d, n_query=200_000):
 
 
 def settle(fits, path, n_balls):
-    """At the target size, one more fit of each peer that the grid's cap left unsettled (no
-    time, and the cap over GB's time below the goal), capped at SETTLE x the slower GB's time."""
+    """At the target size, one more fit of DBSCAN and HDBSCAN where the grid gave no time and
+    no error (past the cap, or skipped after a smaller size passed it), capped at SETTLE x the
+    slower GB's time."""
     gb = [fits.get(f"{m}|{TARGET_N}|{TARGET_D}", {}).get("time") for m in ("GB", "GB (Eq. 14)")]
     if None in gb:
         return {}
