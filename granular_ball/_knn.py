@@ -81,10 +81,12 @@ def _sift_down(keys, ids, i, n):
 
 
 @njit(cache=True, nogil=True)
-def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, best_d, best_i):
+def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, shrink, part, parts, best_d, best_i):
     """For the balls of blocks ``part, part + parts, ...``: their k nearest other centres
     (k = ``best_d.shape[1] - 1``), written into columns 1 .. k of their rows of ``best_d``
-    (inf-filled) and ``best_i``. ``sq`` holds |c|^2 of each centre."""
+    (inf-filled) and ``best_i``. ``sq`` holds |c|^2 of each centre. A block or ball is skipped
+    when its lower bound exceeds ``shrink`` times the current k-th distance: 1 is exact,
+    1 / (1 + eps) returns k-th distances at most (1 + eps) times the exact ones."""
     n_blocks = b_first.shape[0]
     k = best_d.shape[1] - 1
     bound = np.empty(n_blocks)              # a min-heap of the blocks' lower bounds from A
@@ -102,7 +104,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, bes
             worst = 0.0
             for i in range(a0, a1):
                 worst = max(worst, best_d[i, k])
-            if bound[0] > worst:
+            if bound[0] > worst * shrink:
                 break
             B = ids[0]
             left -= 1
@@ -111,7 +113,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, part, parts, bes
             b0, b1 = b_first[B], b_stop[B]
             dots = C[a0:a1] @ C[b0:b1].T
             for i in range(a0, a1):
-                if np.sqrt(_sq_dist(C, i, b_center, B)) - b_radius[B] > best_d[i, k]:
+                if np.sqrt(_sq_dist(C, i, b_center, B)) - b_radius[B] > best_d[i, k] * shrink:
                     continue
                 limit = best_d[i, k] ** 2
                 for j in range(b0, b1):

@@ -261,15 +261,20 @@ def extent_scale(n_features):
 
 GRAPH_NEIGHBORS = 8  # k of the density merge's graph over the balls: the quality suite's mean
 # ARI is the same for every k from 6 to 15, and 8 instead of 15 fits 1e6 x 8 blobs in 3.2 s, not 4.0
+GRAPH_EPS = 0.5  # the graph's centres are (1 + eps)-approximate nearest ones (at most 1.5x the
+# exact r-th distance): 1e6 x 8 blobs fit in 3.6 s, not 5.3 (one thread), with labels unchanged on
+# every set of the quality and held-out suites and on 1e6 x 8 and 1e5 x 2 blobs
 BLOCK_SEARCH_FEATURES = 12  # from this width on, ``nearest_centres`` searches by blocks
 BLOCK_SIZE = 512
 QUERY_ROWS = 8192  # balls per cKDTree query
 
 
-def nearest_centres(balls, k, workers=None):
+def nearest_centres(balls, k, workers=None, eps=0.0):
     """(distances, ids), each M x (k + 1): every ball itself and its k nearest other ball
     centres, nearest first (``_density._others`` finds the ball itself where a coinciding
-    centre comes before it); ids are int32 below 2**31 balls. The block search puts the ball
+    centre comes before it); ids are int32 below 2**31 balls. With ``eps`` > 0 the r-th listed
+    centre is at most (1 + eps) times as far as the exact r-th (cKDTree's ``eps``; the block
+    search skips what is farther than its k-th over 1 + eps). The block search puts the ball
     first and breaks ties to the smaller id; cKDTree's order among ties is its own. Below
     ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s
     against 3.2 s for the default 16 on the 161k balls of 1e6 x 8 blobs), ``QUERY_ROWS`` balls
@@ -287,7 +292,8 @@ def nearest_centres(balls, k, workers=None):
         dist = np.empty((m, k + 1))
         for start in range(0, m, QUERY_ROWS):
             stop = min(start + QUERY_ROWS, m)
-            dist[start:stop], idx[start:stop] = tree.query(centers[start:stop], k + 1, workers=workers)
+            dist[start:stop], idx[start:stop] = tree.query(centers[start:stop], k + 1, eps=eps,
+                                                           workers=workers)
         return dist, idx
     first, stop = _tree.subtree_ball_range(balls.tree_left, balls.tree_right, balls.tree_ball)
     nodes = _knn.blocks(balls.tree_left, balls.tree_right, first, stop, BLOCK_SIZE)
@@ -296,22 +302,24 @@ def nearest_centres(balls, k, workers=None):
     idx[:, 1:] = -1
     idx[:, 0] = np.arange(m)
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
-            np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes])
+            np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes],
+            1.0 / (1.0 + eps))
     with threadpool_limits(1, user_api="blas"):  # threaded BLAS inside 2 threads: 12.4 s, not 4.5 s
         run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
     return dist, idx
 
 
-def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS):
+def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
+                     graph_eps=GRAPH_EPS):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres (``nearest_centres``)."""
+    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact)."""
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
     if k == 0:
         return np.zeros(m, dtype=np.int64)
-    dist, idx = nearest_centres(balls, k)
+    dist, idx = nearest_centres(balls, k, eps=graph_eps)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build

@@ -119,8 +119,10 @@ def test_merge_does_not_depend_on_the_number_of_workers(scale):
 def test_density_merge_matches_reference(kind, n, d, eta, capacity_mode, min_cluster_size):
     balls = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode).fit(
         random_data(kind, n, d, seed=7)).balls_
+    k = min(balls_module.GRAPH_NEIGHBORS, balls.n_balls - 1)
+    listed = nearest_centres(balls, k, eps=balls_module.GRAPH_EPS)[1] if k else None
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, eta, min_cluster_size,
-                                 k=balls_module.GRAPH_NEIGHBORS)
+                                 k=k, listed=listed)
     got = merge_by_density(balls, eta, min_cluster_size)
     assert same_partition(got, expected)
     assert got[0] == 0 and set(got.tolist()) == set(range(got.max() + 1))
@@ -130,7 +132,29 @@ def test_density_merge_matches_reference(kind, n, d, eta, capacity_mode, min_clu
 def test_density_merge_matches_reference_for_any_graph_size(k):
     balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=k)
-    assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k), expected)
+    assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k, graph_eps=0.0), expected)
+
+
+@pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
+                                          ("normal", 1500, 16, 3), ("uniform", 9, 1, 1)])
+@pytest.mark.parametrize("blocks", [False, True])
+@pytest.mark.parametrize("eps", [0.5, 2.0])
+def test_approximate_neighbours_are_within_their_factor(kind, n, d, eta, blocks, eps, monkeypatch):
+    """eps > 0: the listed centres are other balls at their true distances, and the r-th listed
+    distance is at most (1 + eps) times the exact r-th one, in cKDTree and in the block search."""
+    if blocks:
+        monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES", 1)
+        monkeypatch.setattr(balls_module, "BLOCK_SIZE", 7)
+    balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
+    k = min(8, balls.n_balls - 1)
+    dist, idx = nearest_centres(balls, k, eps=eps)
+    all_dist, nbrs = ref.nearest_centres(balls.centers, k)
+    exact = np.sort(all_dist + np.diag(np.full(balls.n_balls, np.inf)), axis=1)[:, :k]
+    for i in range(balls.n_balls):
+        others = [r for r in range(k + 1) if idx[i, r] != i][:k]
+        assert len(set(idx[i, others].tolist())) == k
+        np.testing.assert_allclose(dist[i, others], all_dist[i, idx[i, others]], rtol=1e-12, atol=1e-12)
+        assert np.all(dist[i, others] <= (1 + eps) * exact[i] + 1e-12)
 
 
 def _graph_edges_reference(idx, dist, core):
