@@ -45,7 +45,8 @@ def scoped_kneighbors(
     """For rows ``start:stop`` of ``Q``: the k nearest training rows within the query's ball, its
     cluster, or all rows (k = ``dist.shape[1]``).
 
-    ``query_ball`` holds each query's ball (Eq. 16, ``assign_balls``); the rows are searched in
+    ``query_ball`` holds each query's ball (Eq. 16, ``assign_balls``; for the global scope any
+    valid ball id, since its search does not depend on it); the rows are searched in
     the split tree (``left`` ... ``order``, of depth ``depth``). The scope widens when it holds
     fewer than k rows: ball -> the ball's cluster -> all rows, so every query gets k neighbours
     (k <= n).

@@ -211,7 +211,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         n_q = X.shape[0]
         dist = np.empty((n_q, int(n_neighbors)))
         idx = np.empty((n_q, int(n_neighbors)), dtype=np.int64)
-        query_ball = self._predict_ball(X)
+        # The global scope needs no query's ball (Eq. 16): the search is skipped, not ignored.
+        query_ball = (np.zeros(n_q, dtype=np.int64) if scope == "global"
+                      else self._predict_ball(X))
         run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
             X, start, stop, query_ball, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
             b.tree_center, b.tree_bound, b.tree_ball, b.tree_cluster, b.ball_labels,
