@@ -16,8 +16,11 @@ Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<
 as soon as it finishes, with its config, wall and CPU time, learning curve, git commit and, for the
 zero-shot and gbrl rows, the diagnostics: the error of r_hat against the complex scenario's
 true reward and of Q_hat against Monte-Carlo returns, per approximation scope (the true reward is
-read there for diagnosis only). Stored results are skipped, so the grid completes across
-sessions; the tables and figures are built from the stored files alone.
+read there for diagnosis only); for the zero-shot row also in the simple scenario, where stage
+1's samples came from, so that a bad approximation and a failed transfer can be told apart.
+Stored results are skipped (a zero-shot result without the simple scenario's diagnostics gets
+them from its cached stage 1), so the grid completes across sessions; the tables and figures
+are built from the stored files alone.
 
     python benchmarks/rl_transfer.py --pairs gridmaze-td3 --seeds 5     # run what is missing, report
     python benchmarks/rl_transfer.py --report                           # tables + figures only
@@ -93,11 +96,11 @@ def _r2(truth, pred):
     return float("nan") if var == 0.0 else float(1.0 - np.mean((truth - pred) ** 2) / var)
 
 
-def _probe(trainer, steps, seed):
-    """The trainer's exploring policy in the complex scenario, with its true rewards and the
-    discounted Monte-Carlo return from each step to the end of its episode (unfinished episodes
-    at the end are dropped)."""
-    env, agent = make_env(trainer.complex_id), trainer.agent
+def _probe(trainer, steps, seed, env_id):
+    """The trainer's exploring policy in ``env_id``, with its true rewards and the discounted
+    Monte-Carlo return from each step to the end of its episode (unfinished episodes at the end
+    are dropped)."""
+    env, agent = make_env(env_id), trainer.agent
     gamma = trainer.config.gamma
     rows, episode = [], []
     obs, _ = env.reset(seed=seed)
@@ -119,10 +122,11 @@ def _probe(trainer, steps, seed):
             np.asarray(rewards, np.float64), np.asarray(returns, np.float64))
 
 
-def diagnose(trainer, seed):
+def diagnose(trainer, seed, env_id=None):
     """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns) on a probe
-    of the complex scenario, per scope when the segmentation is the balls; the critic's own Q too."""
-    obs, actions, rewards, returns = _probe(trainer, PROBE_STEPS, seed)
+    of ``env_id`` (default: the complex scenario), per scope when the segmentation is the balls;
+    the critic's own Q too."""
+    obs, actions, rewards, returns = _probe(trainer, PROBE_STEPS, seed, env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
     scopes = SCOPES if approx.segmenter == "gb" else (approx.segmenter,)
@@ -234,8 +238,25 @@ def run_one(pair, row, seed, steps, cache):
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
     if row in ("zero-shot", "gbrl"):
         result["diagnostics"] = diagnose(trainer, EVAL_SEED + 1)
+    if row == "zero-shot":
+        result["diagnostics_simple"] = diagnose(trainer, EVAL_SEED + 1, trainer.simple_id)
     result["provenance"] = _provenance()
     return result
+
+
+def _complete(path, row, seed, cache):
+    """Add to a stored zero-shot result the simple scenario's diagnostics, which results stored
+    before 2026-12-14 lack, from its cached stage 1 checkpoint when that is here; they carry the
+    provenance of the code that computed them."""
+    result = json.loads(path.read_text())
+    stage1 = Path(cache) / "stage1" / f"seed{seed}"
+    if row != "zero-shot" or "diagnostics_simple" in result or not (stage1 / "stage1_time.json").exists():
+        return
+    trainer = Trainer.load(stage1 / CHECKPOINT)
+    result["diagnostics_simple"] = {**diagnose(trainer, EVAL_SEED + 1, trainer.simple_id),
+                                    "provenance": _provenance()}
+    _write(path, result)
+    print(f"{path}: added the simple scenario's diagnostics", flush=True)
 
 
 # -- the report ---------------------------------------------------------------------------------
@@ -296,13 +317,19 @@ def _target_lines(rows):
     return ["".join(out)]
 
 
+DIAGNOSTICS = (  # (row, key, what the probe saw)
+    ("zero-shot", "diagnostics_simple", "stage 1's balls in the simple scenario, where their samples came from"),
+    ("zero-shot", "diagnostics", "stage 1's balls in the complex scenario (before stage 2)"),
+    ("gbrl", "diagnostics", "after GBRL's stage 2, in the complex scenario"),
+)
+
+
 def _diagnostic_lines(rows):
     out = []
-    for name in ("zero-shot", "gbrl"):
-        diags = [r["diagnostics"] for r in rows.get(name, []) if "diagnostics" in r]
+    for name, key, when in DIAGNOSTICS:
+        diags = [r[key] for r in rows.get(name, []) if key in r]
         if not diags:
             continue
-        when = "stage 1's balls (before stage 2)" if name == "zero-shot" else "after GBRL's stage 2"
         out += ["", (f"diagnostics, {when}, {len(diags)} seeds, {diags[0]['probe_transitions']}+ probe "
                 "transitions each (R^2: 1 perfect, 0 = predicting the mean; n/a where the probe "
                  "saw no reward, so the truth has no variance):"), "",
@@ -381,6 +408,7 @@ def main():
                 for seed in range(args.first_seed, args.seeds):
                     path = args.results / tag / row / f"seed{seed}.json"
                     if path.exists():
+                        _complete(path, row, seed, args.cache / tag)
                         continue
                     result = run_one(pair, row, seed, steps, args.cache / tag)
                     _write(path, result)

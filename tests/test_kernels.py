@@ -148,7 +148,7 @@ def test_approximate_neighbours_are_within_their_factor(kind, n, d, eta, blocks,
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
     k = min(8, balls.n_balls - 1)
     dist, idx = nearest_centres(balls, k, eps=eps)
-    all_dist, nbrs = ref.nearest_centres(balls.centers, k)
+    all_dist, _ = ref.nearest_centres(balls.centers, k)
     exact = np.sort(all_dist + np.diag(np.full(balls.n_balls, np.inf)), axis=1)[:, :k]
     for i in range(balls.n_balls):
         others = [r for r in range(k + 1) if idx[i, r] != i][:k]
