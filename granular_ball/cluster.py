@@ -31,7 +31,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     allows it. The paper then joins balls whose gap |c_i - c_j| - (u_i + u_j) is below
     omega_ij = min(u_i, u_j) / min(x_i, x_j), x_i the number of balls ball i overlaps (Eq. 14);
     the default merge instead keeps HDBSCAN's most stable dense groups of balls, each ball
-    weighted by its row count (``merge="density"``).
+    weighted by its row count (``merge="density"``), over a graph that links each ball to its 8
+    nearest ball centres, found (1 + 0.5)-approximately (``balls.GRAPH_NEIGHBORS``,
+    ``balls.GRAPH_EPS``).
 
     Parameters
     ----------
