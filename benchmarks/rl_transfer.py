@@ -18,9 +18,11 @@ zero-shot and gbrl rows, the diagnostics: the error of r_hat against the complex
 true reward and of Q_hat against Monte-Carlo returns, per approximation scope (the true reward is
 read there for diagnosis only); for the zero-shot row also in the simple scenario, where stage
 1's samples came from, so that a bad approximation and a failed transfer can be told apart.
-Stored results are skipped (a zero-shot result without the simple scenario's diagnostics gets
-them from its cached stage 1), so the grid completes across sessions; the tables and figures
-are built from the stored files alone.
+Q_hat's errors are given on all probe transitions and on the "exact" ones, whose Monte-Carlo
+return is the value a critic estimates (the episode terminated, or its time limit is far
+enough away). Stored results are skipped (a zero-shot or gbrl result with older diagnostics
+gets them recomputed from its cached checkpoint), so the grid completes across sessions; the
+tables and figures are built from the stored files alone.
 
     python benchmarks/rl_transfer.py --pairs gridmaze-td3 --seeds 5     # run what is missing, report
     python benchmarks/rl_transfer.py --report                           # tables + figures only
@@ -97,11 +99,14 @@ def _r2(truth, pred):
 
 
 def _probe(trainer, steps, seed, env_id):
-    """The trainer's exploring policy in ``env_id``, with its true rewards and the discounted
+    """The trainer's exploring policy in ``env_id``, with its true rewards, the discounted
     Monte-Carlo return from each step to the end of its episode (unfinished episodes at the end
-    are dropped)."""
+    are dropped), and whether that return is close to the value a critic estimates: true where
+    the episode terminated, or where its time limit is at least ``exact_horizon`` steps away
+    (gamma^h <= 0.05), since a critic bootstraps through a time limit and the return stops."""
     env, agent = make_env(env_id), trainer.agent
     gamma = trainer.config.gamma
+    horizon = exact_horizon(gamma)
     rows, episode = [], []
     obs, _ = env.reset(seed=seed)
     for _ in range(steps):
@@ -111,37 +116,51 @@ def _probe(trainer, steps, seed, env_id):
         obs = next_obs
         if terminated or truncated:
             ret = 0.0
-            for o, a, r in reversed(episode):
+            for t, (o, a, r) in enumerate(reversed(episode)):
                 ret = r + gamma * ret
-                rows.append((o, a, r, ret))
+                rows.append((o, a, r, ret, terminated or t >= horizon))
             episode = []
             obs, _ = env.reset()
     env.close()
-    obs, actions, rewards, returns = zip(*rows)
+    obs, actions, rewards, returns, exact = zip(*rows)
     return (np.asarray(obs, np.float32), np.asarray(actions, np.float32),
-            np.asarray(rewards, np.float64), np.asarray(returns, np.float64))
+            np.asarray(rewards, np.float64), np.asarray(returns, np.float64), np.asarray(exact))
+
+
+def exact_horizon(gamma):
+    """Steps h after which gamma^h <= 0.05 (299 at gamma 0.99)."""
+    return int(np.ceil(np.log(0.05) / np.log(gamma)))
+
+
+def _q_errors(returns, q, exact, prefix):
+    """R^2 and bias of ``q`` against the returns, on all probe transitions and on the exact ones."""
+    out = {f"{prefix}_r2": _r2(returns, q), f"{prefix}_bias": float((q - returns).mean())}
+    out[f"{prefix}_r2_exact"] = _r2(returns[exact], q[exact]) if exact.any() else float("nan")
+    out[f"{prefix}_bias_exact"] = float((q[exact] - returns[exact]).mean()) if exact.any() else float("nan")
+    return out
 
 
 def diagnose(trainer, seed, env_id=None):
     """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns) on a probe
     of ``env_id`` (default: the complex scenario), per scope when the segmentation is the balls;
     the critic's own Q too."""
-    obs, actions, rewards, returns = _probe(trainer, PROBE_STEPS, seed, env_id or trainer.complex_id)
+    obs, actions, rewards, returns, exact = _probe(trainer, PROBE_STEPS, seed,
+                                                   env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
     scopes = SCOPES if approx.segmenter == "gb" else (approx.segmenter,)
     out = {"probe_transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
-           "mc_return_mean": float(returns.mean()), "mc_return_sd": float(returns.std())}
+           "mc_return_mean": float(returns.mean()), "mc_return_sd": float(returns.std()),
+           "exact_transitions": int(exact.sum()), "exact_horizon": exact_horizon(trainer.config.gamma)}
     for scope in scopes:
         regressor = copy.copy(approx.regressor)
         if approx.segmenter == "gb":
             regressor.scope = scope
         y = regressor.predict(Z)
         out[scope] = {"r_hat_r2": _r2(rewards, y[:, 0]), "r_hat_mae": float(np.abs(rewards - y[:, 0]).mean()),
-                      "q_hat_r2": _r2(returns, y[:, 1]), "q_hat_bias": float((y[:, 1] - returns).mean()),
-                      "q_hat_sd": float(y[:, 1].std())}
+                      **_q_errors(returns, y[:, 1], exact, "q_hat"), "q_hat_sd": float(y[:, 1].std())}
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
-    out["critic"] = {"q_r2": _r2(returns, critic), "q_bias": float((critic - returns).mean())}
+    out["critic"] = _q_errors(returns, critic, exact, "q")
     return out
 
 
@@ -245,18 +264,30 @@ def run_one(pair, row, seed, steps, cache):
 
 
 def _complete(path, row, seed, cache):
-    """Add to a stored zero-shot result the simple scenario's diagnostics, which results stored
-    before 2026-12-14 lack, from its cached stage 1 checkpoint when that is here; they carry the
-    provenance of the code that computed them."""
+    """Bring a stored result's diagnostics up to what this version measures (the simple
+    scenario's probe, the errors on exact returns), recomputed from its cached checkpoint when
+    that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
+    run in ``run_one``'s order, so that their exploration noise is the same; the recomputed
+    diagnostics carry the provenance of the code that computed them."""
     result = json.loads(path.read_text())
-    stage1 = Path(cache) / "stage1" / f"seed{seed}"
-    if row != "zero-shot" or "diagnostics_simple" in result or not (stage1 / "stage1_time.json").exists():
+    keys = {"zero-shot": ("diagnostics", "diagnostics_simple"), "gbrl": ("diagnostics",)}.get(row, ())
+    missing = [key for key in keys if "exact_transitions" not in result.get(key, {})]
+    run_dir = Path(cache) / ("stage1" if row == "zero-shot" else row) / f"seed{seed}"
+    finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
+    if not missing or not finished.exists():
         return
-    trainer = Trainer.load(stage1 / CHECKPOINT)
-    result["diagnostics_simple"] = {**diagnose(trainer, EVAL_SEED + 1, trainer.simple_id),
-                                    "provenance": _provenance()}
+    trainer = Trainer.load(run_dir / CHECKPOINT)
+    if row == "gbrl" and trainer.stage != "done":
+        return
+    for key in keys:
+        new = diagnose(trainer, EVAL_SEED + 1,
+                       trainer.simple_id if key == "diagnostics_simple" else trainer.complex_id)
+        if key in missing:
+            old = result.get(key, {}).get("ball", {}).get("q_hat_r2")
+            result[key] = {**new, "provenance": _provenance()}
+            print(f"{path} {key}: recomputed (ball scope's Q_hat R^2 stored {old}, now "
+                  f"{new.get('ball', {}).get('q_hat_r2')})", flush=True)
     _write(path, result)
-    print(f"{path}: added the simple scenario's diagnostics", flush=True)
 
 
 # -- the report ---------------------------------------------------------------------------------
@@ -332,19 +363,25 @@ def _diagnostic_lines(rows):
             continue
         out += ["", (f"diagnostics, {when}, {len(diags)} seeds, {diags[0]['probe_transitions']}+ probe "
                 "transitions each (R^2: 1 perfect, 0 = predicting the mean; n/a where the probe "
-                 "saw no reward, so the truth has no variance):"), "",
+                 "saw no reward, so the truth has no variance; \"exact\": only transitions whose "
+                 "episode terminated or whose time limit is at least h steps away, gamma^h <= 0.05, "
+                 "where the MC return is the value a critic estimates):"), "",
                 ("| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat | "
-                 "sd of Q_hat over the probe |"),
-                "|---|---:|---:|---:|---:|---:|"]
+                 "R^2 of Q_hat, exact | bias of Q_hat, exact | sd of Q_hat over the probe |"),
+                "|---|---:|---:|---:|---:|---:|---:|---:|"]
+
+        def q_cells(d, prefix):
+            return " | ".join(_ms([x.get(f"{prefix}_{part}", np.nan) for x in d])
+                              for part in ("r2", "bias", "r2_exact", "bias_exact"))
+
         for scope in SCOPES:
             if scope in diags[0]:
                 d = [x[scope] for x in diags]
                 out.append(f"| balls, scope {scope} | {_ms([x['r_hat_r2'] for x in d])} | "
-                           f"{_ms([x['r_hat_mae'] for x in d])} | {_ms([x['q_hat_r2'] for x in d])} | "
-                           f"{_ms([x['q_hat_bias'] for x in d])} | {_ms([x.get('q_hat_sd', np.nan) for x in d])} |")
-        out.append(f"| the agent's critic Q(s, a) | | | {_ms([x['critic']['q_r2'] for x in diags])} | "
-                   f"{_ms([x['critic']['q_bias'] for x in diags])} | |")
-        out.append(f"| (the MC return itself) | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} |")
+                           f"{_ms([x['r_hat_mae'] for x in d])} | {q_cells(d, 'q_hat')} | "
+                           f"{_ms([x.get('q_hat_sd', np.nan) for x in d])} |")
+        out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | |")
+        out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} |")
     return out
 
 
