@@ -179,7 +179,8 @@ def _provenance():
     import sklearn
     import torch
 
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", "..")),
+    dirty = git("status", "--porcelain", "--untracked-files=no", "--", "..", ":(exclude)results")
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(dirty),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
             "torch": torch.__version__, "numba": numba.__version__, "sklearn": sklearn.__version__,
             "date": time.strftime("%Y-%m-%d")}
