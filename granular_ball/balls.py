@@ -309,12 +309,14 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     return dist, idx
 
 
-def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
-                     graph_eps=GRAPH_EPS):
+def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=None, graph_eps=None):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact)."""
+    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact).
+    None takes ``GRAPH_NEIGHBORS`` and ``GRAPH_EPS`` as they are at the call."""
+    n_neighbors = GRAPH_NEIGHBORS if n_neighbors is None else n_neighbors
+    graph_eps = GRAPH_EPS if graph_eps is None else graph_eps
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
     if k == 0:

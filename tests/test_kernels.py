@@ -135,6 +135,14 @@ def test_density_merge_matches_reference_for_any_graph_size(k):
     assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k, graph_eps=0.0), expected)
 
 
+def test_density_merge_reads_its_graph_settings_at_the_call(monkeypatch):
+    balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
+    monkeypatch.setattr(balls_module, "GRAPH_NEIGHBORS", 1)   # 131 clusters here; 8 give 4
+    monkeypatch.setattr(balls_module, "GRAPH_EPS", 0.0)
+    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=1)
+    assert same_partition(merge_by_density(balls, 5, 25), expected)
+
+
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
                                           ("normal", 1500, 16, 3), ("uniform", 9, 1, 1)])
 @pytest.mark.parametrize("blocks", [False, True])
