@@ -337,15 +337,26 @@ def report(results, figures):
 def _target_lines(rows):
     if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
         return []
-    success = {k: np.array([r["complex"]["success"] for r in rows[k]]) for k in rows}
-    g, w, z = success["gbrl"], success["reward"], success["zero-shot"]
+    success = {k: {r["seed"]: r["complex"]["success"] for r in rows[k]} for k in rows}
+
+    def paired(*names):
+        """The rows' successes over the seeds they all have, and how many those are."""
+        seeds = sorted(set.intersection(*(set(success[n]) for n in names)))
+        return [np.array([success[n][s] for s in seeds]) for n in names], len(seeds)
+
+    (g, w, z), n = paired("gbrl", "reward", "zero-shot")
+    if n == 0:
+        return []
     ratio = g.mean() / w.mean() if w.mean() > 0 else float("nan")
     spread = max(g.std(), z.std())
-    out = [(f"\ntarget checks: GBRL / with-reward success = {ratio:.2f} (target >= 0.90); "
-           f"GBRL - zero-shot = {g.mean() - z.mean():+.2f} against a seed spread of {spread:.2f}")]
+    out = [(f"\ntarget checks, over the seeds each comparison's rows share: GBRL / with-reward "
+            f"success = {ratio:.2f} (target >= 0.90); GBRL - zero-shot = {g.mean() - z.mean():+.2f} "
+            f"against a seed spread of {spread:.2f} ({n} seeds)")]
     for name in ("knn", "kmeans", "dbscan", "vanilla"):
         if name in success:
-            out.append(f"; GBRL - {name} = {g.mean() - success[name].mean():+.2f}")
+            (g2, other), n2 = paired("gbrl", name)
+            if n2:
+                out.append(f"; GBRL - {name} = {g2.mean() - other.mean():+.2f} ({n2} seeds)")
     return ["".join(out)]
 
 
