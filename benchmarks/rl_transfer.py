@@ -270,8 +270,10 @@ def _complete(path, row, seed, cache):
     that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
     run in ``run_one``'s order, so that their exploration noise is the same; the recomputed
     diagnostics carry the provenance of the code that computed them."""
-    result = json.loads(path.read_text())
     keys = {"zero-shot": ("diagnostics", "diagnostics_simple"), "gbrl": ("diagnostics",)}.get(row, ())
+    if not keys:
+        return
+    result = json.loads(path.read_text())
     missing = [key for key in keys if "exact_transitions" not in result.get(key, {})]
     run_dir = Path(cache) / ("stage1" if row == "zero-shot" else row) / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
