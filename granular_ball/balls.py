@@ -309,14 +309,12 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     return dist, idx
 
 
-def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=None, graph_eps=None):
+def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
+                     graph_eps=GRAPH_EPS):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact).
-    None takes ``GRAPH_NEIGHBORS`` and ``GRAPH_EPS`` as they are at the call."""
-    n_neighbors = GRAPH_NEIGHBORS if n_neighbors is None else n_neighbors
-    graph_eps = GRAPH_EPS if graph_eps is None else graph_eps
+    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact)."""
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
     if k == 0:
@@ -340,9 +338,15 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=None, gra
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-MERGE_RULES = {
-    "paper": lambda balls, min_samples, min_cluster_size: merge_overlapping(balls, 1.0),
-    "extent": lambda balls, min_samples, min_cluster_size: merge_overlapping(
-        balls, extent_scale(balls.centers.shape[1])),
-    "density": merge_by_density,
-}
+def merge_balls(balls, rule, min_samples, min_cluster_size, graph_neighbors=GRAPH_NEIGHBORS,
+                graph_eps=GRAPH_EPS):
+    """Cluster of each ball by a rule of ``MERGE_RULES``: "paper" and "extent" are Eq. 14 (the
+    others' arguments unused), "density" is ``merge_by_density``."""
+    if rule == "paper":
+        return merge_overlapping(balls, 1.0)
+    if rule == "extent":
+        return merge_overlapping(balls, extent_scale(balls.centers.shape[1]))
+    return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps)
+
+
+MERGE_RULES = ("paper", "extent", "density")

@@ -1,6 +1,6 @@
 """GranularBallClustering: granular-ball clustering with a scikit-learn face (paper Sec. 3.2.2)."""
 
-from numbers import Integral
+from numbers import Integral, Real
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClusterMixin
@@ -9,7 +9,15 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _assign
 from ._parallel import run_rows
-from .balls import CAPACITY_MODES, MERGE_RULES, SPLIT_TESTS, split_into_balls
+from .balls import (
+    CAPACITY_MODES,
+    GRAPH_EPS,
+    GRAPH_NEIGHBORS,
+    MERGE_RULES,
+    SPLIT_TESTS,
+    merge_balls,
+    split_into_balls,
+)
 
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
 
@@ -31,9 +39,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     allows it. The paper then joins balls whose gap |c_i - c_j| - (u_i + u_j) is below
     omega_ij = min(u_i, u_j) / min(x_i, x_j), x_i the number of balls ball i overlaps (Eq. 14);
     the default merge instead keeps HDBSCAN's most stable dense groups of balls, each ball
-    weighted by its row count (``merge="density"``), over a graph that links each ball to its 8
-    nearest ball centres, found (1 + 0.5)-approximately (``balls.GRAPH_NEIGHBORS``,
-    ``balls.GRAPH_EPS``).
+    weighted by its row count (``merge="density"``), over a graph that links each ball to its
+    ``graph_neighbors`` nearest ball centres, found (1 + ``graph_eps``)-approximately.
 
     Parameters
     ----------
@@ -67,6 +74,16 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         clusters inside large blobs, as it did with 30 rows (414 clusters on 1e5 x 2 blobs,
         9106 on 1e6 x 2, where 10 centres make 3 to 5 groups). benchmarks/RESULTS.md shows
         how the quality suite moves with this value.
+    graph_neighbors : int, default=8
+        Under ``merge="density"`` (ignored by the other merges): each ball is linked to this
+        many nearest ball centres, the graph the hierarchy is built on. The quality suite's
+        mean ARI is the same for every value from 6 to 15; 8 instead of 15 fits 1e6 x 8 blobs
+        in 3.2 s, not 4.0 s. 1 leaves most balls unlinked (131 clusters where 8 find 4).
+    graph_eps : float, default=0.5
+        Under ``merge="density"``: the listed centres are (1 + graph_eps)-approximate nearest
+        ones, the r-th at most 1 + graph_eps times as far as the exact r-th; 0 lists the exact
+        ones. 0.5 fits 1e6 x 8 blobs in 3.6 s, not 5.3 s (one thread), with the labels of
+        every set of the quality and held-out suites unchanged.
 
     Attributes
     ----------
@@ -100,16 +117,21 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "split_iterations": [Interval(Integral, 0, None, closed="left")],
         "merge": [StrOptions(set(MERGE_RULES))],
         "min_cluster_size": [Interval(Integral, 1, None, closed="left"), None],
+        "graph_neighbors": [Interval(Integral, 1, None, closed="left")],
+        "graph_eps": [Interval(Real, 0, None, closed="left")],
     }
 
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
-                 split_iterations=3, merge="density", min_cluster_size=None):
+                 split_iterations=3, merge="density", min_cluster_size=None,
+                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
         self.split_iterations = split_iterations
         self.merge = merge
         self.min_cluster_size = min_cluster_size
+        self.graph_neighbors = graph_neighbors
+        self.graph_eps = graph_eps
 
     def fit(self, X, y=None):
         """Split ``X`` into granular balls and merge them into clusters.
@@ -131,7 +153,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.min_cluster_size_ = (
             default_min_cluster_size(X.shape[0], self.min_capacity)
             if self.min_cluster_size is None else self.min_cluster_size)
-        balls.set_labels(MERGE_RULES[self.merge](balls, self.min_capacity, self.min_cluster_size_))
+        balls.set_labels(merge_balls(balls, self.merge, self.min_capacity, self.min_cluster_size_,
+                                     self.graph_neighbors, float(self.graph_eps)))
         self.balls_ = balls
         self.labels_ = balls.row_labels()
         self.n_clusters_ = balls.n_clusters

@@ -7,6 +7,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from .balls import GRAPH_EPS, GRAPH_NEIGHBORS
 from .cluster import SCOPES, GranularBallClustering
 
 
@@ -42,7 +43,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     scope : {"ball", "cluster", "global"}, default="ball"
         Where neighbours are sought (see ``GranularBallClustering.kneighbors``): "ball" is the
         paper's rule, "cluster" and "global" (plain kNN) its ablations.
-    min_capacity, capacity_mode, split_test, split_iterations, merge, min_cluster_size
+    min_capacity, capacity_mode, split_test, split_iterations, merge, min_cluster_size, \
+    graph_neighbors, graph_eps
         As in ``GranularBallClustering``, but the defaults stay the ones GBRL's transfer
         results (benchmarks/RESULTS.md) were measured with: the paper's "reject" capacity
         reading and the "extent" merge. The balls, not the clusters, carry Eq. 15 in GBRL.
@@ -73,7 +75,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     }
 
     def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",
-                 split_test="dm", split_iterations=3, merge="extent", min_cluster_size=None):
+                 split_test="dm", split_iterations=3, merge="extent", min_cluster_size=None,
+                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS):
         self.n_neighbors = n_neighbors
         self.scope = scope
         self.min_capacity = min_capacity
@@ -82,6 +85,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self.split_iterations = split_iterations
         self.merge = merge
         self.min_cluster_size = min_cluster_size
+        self.graph_neighbors = graph_neighbors
+        self.graph_eps = graph_eps
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

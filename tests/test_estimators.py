@@ -54,6 +54,9 @@ def test_queries_check_width_and_values(Est):
     ({"capacity_mode": "sometimes"}, "capacity_mode"),
     ({"split_test": "coin"}, "split_test"),
     ({"merge": "glue"}, "merge"),
+    ({"graph_neighbors": 0}, "graph_neighbors"),
+    ({"graph_eps": -0.1}, "graph_eps"),
+    ({"graph_eps": "wide"}, "graph_eps"),
 ])
 def test_bad_parameters_are_named(params, match):
     with pytest.raises(ValueError, match=match):

@@ -135,12 +135,26 @@ def test_density_merge_matches_reference_for_any_graph_size(k):
     assert same_partition(merge_by_density(balls, 5, 25, n_neighbors=k, graph_eps=0.0), expected)
 
 
-def test_density_merge_reads_its_graph_settings_at_the_call(monkeypatch):
-    balls = GranularBallClustering(min_capacity=5).fit(random_data("blobs", 1500, 3, seed=8)).balls_
-    monkeypatch.setattr(balls_module, "GRAPH_NEIGHBORS", 1)   # 131 clusters here; 8 give 4
-    monkeypatch.setattr(balls_module, "GRAPH_EPS", 0.0)
-    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=1)
-    assert same_partition(merge_by_density(balls, 5, 25), expected)
+@pytest.mark.parametrize("graph_neighbors,graph_eps", [(1, 0.0), (3, 0.0), (8, 2.0)])
+def test_estimator_passes_its_graph_settings_to_the_density_merge(graph_neighbors, graph_eps,
+                                                                   monkeypatch):
+    X = random_data("blobs", 1500, 3, seed=8)
+    asked = []
+    def spy(balls, k, workers=None, eps=0.0):
+        asked.append((k, eps))
+        return nearest_centres(balls, k, workers, eps)
+    monkeypatch.setattr(balls_module, "nearest_centres", spy)
+    gbc = GranularBallClustering(min_capacity=5, min_cluster_size=25, graph_neighbors=graph_neighbors,
+                                 graph_eps=graph_eps).fit(X)
+    assert asked == [(graph_neighbors, graph_eps)]
+    balls = gbc.balls_
+    listed = nearest_centres(balls, graph_neighbors, eps=graph_eps)[1] if graph_eps else None
+    expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=graph_neighbors,
+                                 listed=listed)
+    assert same_partition(balls.ball_labels, expected)
+    if graph_neighbors == 1:     # 131 clusters here, where the default graph finds 4
+        default = GranularBallClustering(min_capacity=5, min_cluster_size=25).fit(X)
+        assert gbc.n_clusters_ > 10 * default.n_clusters_
 
 
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
