@@ -48,6 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sklearn.neighbors import NearestNeighbors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
@@ -56,6 +57,7 @@ from gbrl_adapter import Config, Trainer, evaluate, make_env
 from gbrl_adapter.plots import _pyplot
 from gbrl_adapter.scenarios import resolve, to_env_action
 from gbrl_adapter.training import CHECKPOINT
+from granular_ball.regression import similarity_weights
 
 HERE = Path(__file__).resolve().parent
 PAIRS = {  # name: (Config settings, default steps per stage); budgets scaled to 2 CPU cores
@@ -140,26 +142,45 @@ def _q_errors(returns, q, exact, prefix):
     return out
 
 
+def _knn_over_observations(trainer, obs):
+    """Eq. 15 without the VAE, a reference: (r_hat, Q_hat) from the k nearest stage 1 samples of
+    D* by their observation s in its own units, with Eq. 1's weights and the same stored rewards
+    and values as the balls."""
+    n, k = trainer.stage1_size, min(trainer.config.n_neighbors, trainer.stage1_size)
+    data = trainer.dstar.arrays()
+    dist, idx = NearestNeighbors(n_neighbors=k).fit(data["obs"][:n]).kneighbors(obs)
+    weights = similarity_weights(dist)
+    values = np.asarray(trainer._values[:n], np.float64).reshape(-1)
+    return (weights * data["rewards"][:n][idx]).sum(axis=1), (weights * values[idx]).sum(axis=1)
+
+
 def diagnose(trainer, seed, env_id=None):
-    """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns) on a probe
-    of ``env_id`` (default: the complex scenario), per scope when the segmentation is the balls;
-    the critic's own Q too."""
+    """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns, and
+    against the critic's Q on the same pairs: how much of the values the balls were built from
+    the approximation keeps) on a probe of ``env_id`` (default: the complex scenario), per scope
+    when the segmentation is the balls, and for ``_knn_over_observations`` ("obs_knn"); the
+    critic's own Q too."""
     obs, actions, rewards, returns, exact = _probe(trainer, PROBE_STEPS, seed,
                                                    env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
-    scopes = SCOPES if approx.segmenter == "gb" else (approx.segmenter,)
+    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
     out = {"probe_transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
            "mc_return_mean": float(returns.mean()), "mc_return_sd": float(returns.std()),
            "exact_transitions": int(exact.sum()), "exact_horizon": exact_horizon(trainer.config.gamma)}
-    for scope in scopes:
+
+    def errors(r_hat, q_hat):
+        return {"r_hat_r2": _r2(rewards, r_hat), "r_hat_mae": float(np.abs(rewards - r_hat).mean()),
+                **_q_errors(returns, q_hat, exact, "q_hat"), "q_hat_sd": float(q_hat.std()),
+                "q_hat_r2_critic": _r2(critic, q_hat)}
+
+    for scope in SCOPES if approx.segmenter == "gb" else (approx.segmenter,):
         regressor = copy.copy(approx.regressor)
         if approx.segmenter == "gb":
             regressor.scope = scope
         y = regressor.predict(Z)
-        out[scope] = {"r_hat_r2": _r2(rewards, y[:, 0]), "r_hat_mae": float(np.abs(rewards - y[:, 0]).mean()),
-                      **_q_errors(returns, y[:, 1], exact, "q_hat"), "q_hat_sd": float(y[:, 1].std())}
-    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
+        out[scope] = errors(y[:, 0], y[:, 1])
+    out["obs_knn"] = errors(*_knn_over_observations(trainer, obs))
     out["critic"] = _q_errors(returns, critic, exact, "q")
     return out
 
@@ -266,7 +287,8 @@ def run_one(pair, row, seed, steps, cache):
 
 def _complete(path, row, seed, cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
-    scenario's probe, the errors on exact returns), recomputed from its cached checkpoint when
+    scenario's probe, the errors on exact returns, the reference ``_knn_over_observations`` and
+    the errors against the critic), recomputed from its cached checkpoint when
     that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
     run in ``run_one``'s order, so that their exploration noise is the same; the recomputed
     diagnostics carry the provenance of the code that computed them."""
@@ -274,7 +296,7 @@ def _complete(path, row, seed, cache):
     if not keys:
         return
     result = json.loads(path.read_text())
-    missing = [key for key in keys if "exact_transitions" not in result.get(key, {})]
+    missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
     run_dir = Path(cache) / ("stage1" if row == "zero-shot" else row) / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
     if not missing or not finished.exists():
@@ -381,21 +403,26 @@ def _diagnostic_lines(rows):
                  "episode terminated or whose time limit is at least h steps away, gamma^h <= 0.05, "
                  "where the MC return is the value a critic estimates):"), "",
                 ("| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat | "
-                 "R^2 of Q_hat, exact | bias of Q_hat, exact | sd of Q_hat over the probe |"),
-                "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                 "R^2 of Q_hat, exact | bias of Q_hat, exact | sd of Q_hat over the probe | "
+                 "R^2 of Q_hat vs the critic's Q |"),
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
         def q_cells(d, prefix):
             return " | ".join(_ms([x.get(f"{prefix}_{part}", np.nan) for x in d])
                               for part in ("r2", "bias", "r2_exact", "bias_exact"))
 
-        for scope in SCOPES:
-            if scope in diags[0]:
-                d = [x[scope] for x in diags]
-                out.append(f"| balls, scope {scope} | {_ms([x['r_hat_r2'] for x in d])} | "
+        approximations = [(f"balls, scope {scope}", scope) for scope in SCOPES] + [
+            ("reference: kNN over the observation s, no VAE", "obs_knn")]
+        for label, part in approximations:
+            d = [x[part] for x in diags if part in x]
+            if d:
+                label += f" ({len(d)} of {len(diags)} seeds)" if len(d) < len(diags) else ""
+                out.append(f"| {label} | {_ms([x['r_hat_r2'] for x in d])} | "
                            f"{_ms([x['r_hat_mae'] for x in d])} | {q_cells(d, 'q_hat')} | "
-                           f"{_ms([x.get('q_hat_sd', np.nan) for x in d])} |")
-        out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | |")
-        out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} |")
+                           f"{_ms([x.get('q_hat_sd', np.nan) for x in d])} | "
+                           f"{_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} |")
+        out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | | |")
+        out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} | |")
     return out
 
 
