@@ -2,7 +2,9 @@
 
 For each pair (a simple and a complex scenario with one backbone) and seed, stage 1 runs once in
 the simple scenario and is cached; every row then starts from that checkpoint, except "scratch"
-(trains in the complex scenario only) and "vanilla" (its VAE is trained in stage 1):
+(trains in the complex scenario only). A row with other VAE settings (``VAE_ROWS``) starts from
+that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
+(``Trainer.with_vae``: the agent and D* do not depend on the VAE):
 
     zero-shot   the stage 1 policy, no fine-tuning
     gbrl        reward-free fine-tuning in the complex scenario (the paper's method, our defaults)
@@ -11,6 +13,8 @@ the simple scenario and is cached; every row then starts from that checkpoint, e
     knn, kmeans, dbscan, vanilla   ablations of GBRL: plain kNN without balls (scope "global"),
                 KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
     gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
+    gbrl-kl0.05, vanilla-kl0.05    VAE variants: KL weight 0.05 (the paper's 0.5), with and without
+                the dynamics head; their results add the diagnostics of their stage 1 balls
 
 Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<row>/seed<N>.json
 as soon as it finishes, with its config, wall and CPU time, learning curve, git commit and, for the
@@ -78,7 +82,11 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "vanilla": ("ablation: vanilla VAE (no dynamics head)", {}),
     "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
+    "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
+    "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
 }
+VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05},
+            "vanilla-kl0.05": {"vanilla_vae": True, "kl_weight": 0.05}}   # row: Trainer.with_vae settings
 DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
 PROBE_STEPS = 3000
@@ -239,12 +247,22 @@ def _stage1(cache, config):
     return path, json.loads(timing.read_text())
 
 
+def _stage1_vae(cache, checkpoint, settings):
+    """``Trainer.with_vae(checkpoint, **settings)``, cached in ``cache`` like ``_stage1``."""
+    cache.mkdir(parents=True, exist_ok=True)
+    path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
+    if not (path.exists() and timing.exists()):
+        clock = _Clock()
+        Trainer.with_vae(checkpoint, run_dir=cache, **settings)
+        timing.write_text(json.dumps(clock.read()))
+    return path, json.loads(timing.read_text())
+
+
 def run_one(pair, row, seed, steps, cache):
     """Train and evaluate one (pair, row, seed); return the result that gets stored."""
     settings, _ = PAIRS[pair]
     pre, fine = steps
-    config = Config(seed=seed, pretrain_steps=pre, finetune_steps=fine,
-                    vanilla_vae=row == "vanilla", **settings)
+    config = Config(seed=seed, pretrain_steps=pre, finetune_steps=fine, **settings)
     run_dir = Path(cache) / row / f"seed{seed}"
     shutil.rmtree(run_dir, ignore_errors=True)        # an interrupted attempt starts over
     run_dir.mkdir(parents=True)
@@ -260,9 +278,15 @@ def run_one(pair, row, seed, steps, cache):
         result.update(stage1_steps=0, complex_steps=pre + fine, **clock.read())
         result["curve"] = _curve(run_dir, complex_id)
     else:
-        stage1_dir = Path(cache) / ("stage1-vanilla" if row == "vanilla" else "stage1") / f"seed{seed}"
+        stage1_dir = Path(cache) / "stage1" / f"seed{seed}"
         checkpoint, stage1_time = _stage1(stage1_dir, config)
         result["stage1"] = stage1_time
+        if row in VAE_ROWS:
+            checkpoint, result["stage1_vae"] = _stage1_vae(Path(cache) / f"stage1-{row}" / f"seed{seed}",
+                                                           checkpoint, VAE_ROWS[row])
+            before = Trainer.load(checkpoint)     # a copy: a probe moves the agent's generators;
+            result["diagnostics_before"] = diagnose(before, EVAL_SEED + 1)   # the zero-shot row's order
+            result["diagnostics_simple"] = diagnose(before, EVAL_SEED + 1, before.simple_id)
         if row == "zero-shot":
             trainer = Trainer.load(checkpoint)
             result.update(stage1_time)
@@ -277,7 +301,7 @@ def run_one(pair, row, seed, steps, cache):
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
-    if row in ("zero-shot", "gbrl"):
+    if row in ("zero-shot", "gbrl", *VAE_ROWS):
         result["diagnostics"] = diagnose(trainer, EVAL_SEED + 1)
     if row == "zero-shot":
         result["diagnostics_simple"] = diagnose(trainer, EVAL_SEED + 1, trainer.simple_id)
@@ -352,7 +376,7 @@ def report(results, figures):
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
-        lines += _target_lines(rows) + _diagnostic_lines(rows) + [""]
+        lines += _target_lines(rows) + _diagnostic_lines(rows) + _vae_lines(rows) + [""]
         _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
     return "\n".join(lines)
@@ -376,7 +400,7 @@ def _target_lines(rows):
     out = [(f"\ntarget checks, over the seeds each comparison's rows share: GBRL / with-reward "
             f"success = {ratio:.2f} (target >= 0.90); GBRL - zero-shot = {g.mean() - z.mean():+.2f} "
             f"against a seed spread of {spread:.2f} ({n} seeds)")]
-    for name in ("knn", "kmeans", "dbscan", "vanilla"):
+    for name in ("knn", "kmeans", "dbscan", *VAE_ROWS):
         if name in success:
             (g2, other), n2 = paired("gbrl", name)
             if n2:
@@ -423,6 +447,33 @@ def _diagnostic_lines(rows):
                            f"{_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} |")
         out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | | |")
         out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} | |")
+    return out
+
+
+def _vae_lines(rows):
+    """R^2 of Q_hat against the critic's Q for each VAE: the paper's (the zero-shot and gbrl
+    rows' diagnostics) and each VAE row's. Its stage 1 agent is the zero-shot row's, so on a seed
+    both probe the same transitions, and only the VAE differs."""
+    sources = [(name, ROWS[name][0], "diagnostics_simple", "diagnostics_before", "diagnostics")
+               for name in VAE_ROWS if name in rows]
+    if not sources:
+        return []
+    sources.insert(0, (None, "the paper's VAE (zero-shot, gbrl rows)", "diagnostics_simple",
+                       "diagnostics", "diagnostics"))
+    parts = [(f"balls, scope {scope}", scope) for scope in SCOPES] + [("kNN over s, no VAE", "obs_knn")]
+    out = ["", ("R^2 of Q_hat against the critic's Q on the probe pairs, by VAE (the values the "
+                "approximation is built from; 1 keeps them all, 0 = predicting their mean):"), "",
+           "| VAE | balls probed in | " + " | ".join(label for label, _ in parts) + " |",
+           "|---|---|" + "---:|" * len(parts)]
+    for name, label, simple, before, after in sources:
+        for where, (row, key) in (("simple scenario, stage 1", (name or "zero-shot", simple)),
+                                  ("complex, before stage 2", (name or "zero-shot", before)),
+                                  ("complex, after stage 2", (name or "gbrl", after))):
+            diags = [r[key] for r in rows.get(row, []) if key in r]
+            if diags:
+                cells = [_ms([d.get(part, {}).get("q_hat_r2_critic", np.nan) for d in diags])
+                         for _, part in parts]
+                out.append(f"| {label} | {where} | " + " | ".join(cells) + " |")
     return out
 
 

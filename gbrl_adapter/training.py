@@ -163,12 +163,13 @@ class Trainer:
             return actions
         return np.eye(self._n_actions, dtype=np.float32)[np.asarray(actions).reshape(-1).astype(int)]
 
-    def _vae_data(self):
-        data = self.dstar.arrays()
+    def _vae_data(self, n=None):
+        data = {key: value[:n] for key, value in self.dstar.arrays().items()}
         return {"obs": data["obs"], "actions": self.vae_actions(data["actions"]), "next_obs": data["next_obs"]}
 
-    def train_vae(self):
-        parts = self.encoder.train(self._vae_data(), self.config.vae_steps)
+    def train_vae(self, n=None):
+        """``vae_steps`` steps of Eq. 9 on D* (on its first ``n`` samples when given)."""
+        parts = self.encoder.train(self._vae_data(n), self.config.vae_steps)
         self.log.write(stage=self.stage, step=self.step, event="vae", vae_loss=parts.get("total"))
         return parts
 
@@ -244,6 +245,9 @@ class Trainer:
         loop = self._on_policy if self.agent.on_policy else self._off_policy
         with self._saved_on_interrupt():
             loop(self.simple_env, self.simple_id, steps, stage2=False, warmup=True)
+        self._end_stage1()
+
+    def _end_stage1(self):
         self.train_vae()
         self.build_balls()
         self.stage1_size = self.labelled = self.dstar.size
@@ -425,22 +429,51 @@ class Trainer:
                                  f"not {value!r}; start a new run directory to change it")
             values[key] = value
         trainer = cls(Config.from_dict(values), run_dir=run_dir, progress=progress)
-        try:
-            trainer.agent.load_state_dict(state["agent"])
-            trainer.encoder.load_state_dict(state["encoder"])
-            trainer.replay.load_state_dict(state["replay"])
-            trainer.dstar.load_state_dict(state["dstar"])
-        except (KeyError, RuntimeError, ValueError) as err:
-            raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
-        trainer.stage, trainer.step, trainer.episodes = state["stage"], state["step"], state["episodes"]
-        trainer.stage1_size, trainer.labelled = state["stage1_size"], state["labelled"]
-        trainer.rng.bit_generator.state = state["rng"]
+        trainer._restore(state, path)
+        trainer.encoder.load_state_dict(state["encoder"])
         trainer.approximator.regressor = state["approximator"]
         if state["values"] is not None:
             trainer._values = state["values"]
         if resegment:
             trainer.build_balls()
         return trainer
+
+    @classmethod
+    def with_vae(cls, path, run_dir=None, **settings):
+        """The stage 1 of the checkpoint at ``path`` (taken at its end) as it would have ended
+        with other VAE settings (``VAE_KEYS``), without its environment steps: in stage 1 neither
+        the agent nor D* reads the VAE (each has its own seeded generators), so a new VAE trained
+        on the same prefixes of D* at the same steps, then the balls, are the checkpoint a whole
+        stage 1 with those settings writes. Table 2's vanilla VAE and other VAE variants from one
+        stage 1."""
+        state = read_checkpoint(path)
+        if state["stage"] != "finetune" or state["step"] != 0:
+            raise ValueError(f"checkpoint {path} is not at the end of stage 1")
+        if not settings.keys() <= VAE_KEYS:
+            raise ValueError(f"not VAE settings: {sorted(settings.keys() - VAE_KEYS)}; "
+                             f"with_vae may change {sorted(VAE_KEYS)}")
+        trainer = cls(Config.from_dict({**state["config"], **settings}), run_dir=run_dir)
+        trainer._restore(state, path)
+        trainer.stage, n = "pretrain", state["stage1_size"]
+        for step in range(trainer.config.vae_every, n + 1, trainer.config.vae_every):
+            trainer.step = step                   # as _schedule trains it, on D* at that step
+            trainer.train_vae(step)
+        trainer.step = n
+        trainer._end_stage1()
+        return trainer
+
+    def _restore(self, state, path):
+        """The agent, buffers, counters and generator of ``state``; the VAE and balls are the
+        caller's."""
+        try:
+            self.agent.load_state_dict(state["agent"])
+            self.replay.load_state_dict(state["replay"])
+            self.dstar.load_state_dict(state["dstar"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
+        self.stage, self.step, self.episodes = state["stage"], state["step"], state["episodes"]
+        self.stage1_size, self.labelled = state["stage1_size"], state["labelled"]
+        self.rng.bit_generator.state = state["rng"]
 
 
 # Settings a loaded checkpoint may change: budgets, reporting, and what only stage 2 reads (so
@@ -449,6 +482,8 @@ BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes"
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity"}
+VAE_KEYS = {"latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta", "vanilla_vae",
+            "conditional_decoder", "scale_delta", "vae_every", "vae_steps"}   # what only the VAE reads
 
 
 def read_checkpoint(path):

@@ -1,5 +1,6 @@
 """Algorithm 1's loops: the reward-free guarantee, determinism, checkpoints, clear errors."""
 
+import dataclasses
 import subprocess
 import sys
 
@@ -161,6 +162,38 @@ def test_a_fresh_stage2_may_change_the_segmentation(stage1):
     started.save(stage1.parent / "started.pt")
     with pytest.raises(ValueError, match="made with scope"):
         Trainer.load(stage1.parent / "started.pt", overrides={"scope": "global"})
+
+
+@pytest.mark.parametrize("settings", [{"kl_weight": 0.05}, {"vanilla_vae": True},
+                                      {"beta": 0.0, "vae_every": 200, "latent_dim": 3}])
+def test_with_vae_is_the_stage1_those_vae_settings_run(stage1, settings, tmp_path):
+    """Trainer.with_vae on a finished stage 1 gives what a whole stage 1 with the other VAE
+    settings ends with: the same agent, VAE, balls and labels, bit for bit."""
+    config = dataclasses.replace(Trainer.load(stage1).config, **settings)
+    full = Trainer(config, run_dir=tmp_path / "full")
+    full.pretrain()
+    derived = Trainer.with_vae(stage1, run_dir=tmp_path / "derived", **settings)
+    assert derived.config == full.config and derived.stage == "finetune" and derived.step == 0
+    assert_same(parameters(full), parameters(derived))
+    assert derived.stage1_size == full.stage1_size == derived.dstar.size
+    data = full.dstar.arrays()
+    np.testing.assert_array_equal(full.label(data["obs"][:60], data["actions"][:60]),
+                                  derived.label(data["obs"][:60], data["actions"][:60]))
+    assert not any(torch.equal(x, y) for x, y in zip(parameters(derived)[-2:],
+                                                       parameters(Trainer.load(stage1))[-2:]))
+    again = Trainer.load(tmp_path / "derived" / CHECKPOINT)     # it wrote a usable checkpoint
+    again.finetune()
+    assert again.stage == "done"
+
+
+def test_with_vae_refuses_other_settings_and_unfinished_stage1(stage1, tmp_path):
+    with pytest.raises(ValueError, match="not VAE settings: \\['gamma'\\]"):
+        Trainer.with_vae(stage1, gamma=0.9)
+    started = Trainer.load(stage1, overrides={"finetune_steps": 20})
+    started.finetune()
+    started.save(tmp_path / "started.pt")
+    with pytest.raises(ValueError, match="not at the end of stage 1"):
+        Trainer.with_vae(tmp_path / "started.pt", kl_weight=0.05)
 
 
 def test_stage2_before_stage1_is_refused():
