@@ -32,21 +32,34 @@ class SegmentRegressor:
         self.segmenter, self.n_neighbors = segmenter, n_neighbors
 
     def fit(self, Z, y):
-        if self.segmenter == "dbscan" and self.eps is None:
-            # The k-distance heuristic: eps = the 90th percentile of each sample's distance to
-            # its min_samples-th neighbour (z has no natural unit, so a fixed eps means nothing).
-            k = min(self.min_samples, len(Z) - 1)
-            dist, _ = NearestNeighbors(n_neighbors=k + 1).fit(Z).kneighbors(Z)
-            self.clusterer.set_params(eps=float(np.quantile(dist[:, k], 0.9)) or 1.0)
-        self.labels_ = self.clusterer.fit(Z).labels_
+        self._core = self._global = None
+        if self.segmenter == "dbscan":
+            self.labels_ = self._fit_dbscan(Z)
+        else:
+            self.labels_ = self.clusterer.fit(Z).labels_
         self._y = np.asarray(y, dtype=np.float64)
         self._members = {c: np.flatnonzero(self.labels_ == c) for c in np.unique(self.labels_) if c >= 0}
         self._index = {c: NearestNeighbors().fit(Z[m]) for c, m in self._members.items()}
-        # Only DBSCAN leaves queries outside every cluster (label -1): they search all of z.
-        self._global = NearestNeighbors().fit(Z) if self.segmenter == "dbscan" else None
-        core = self.clusterer.core_sample_indices_ if self.segmenter == "dbscan" else []
-        self._core = NearestNeighbors(n_neighbors=1).fit(Z[core]) if len(core) else None
         return self
+
+    def _fit_dbscan(self, Z):
+        """DBSCAN on the distinct codes, each weighted by how often it occurs: the same core
+        samples and clusters as on all rows, without a neighbour list per repeated row (a grid
+        world's 100k codes hold about 1e3 distinct ones, whose lists took over 15 GB)."""
+        codes, inverse, counts = np.unique(Z, axis=0, return_inverse=True, return_counts=True)
+        if self.eps is None:
+            # The k-distance heuristic: eps = the 90th percentile of each distinct code's distance
+            # to its min_samples-th distinct neighbour (z has no natural unit, so a fixed eps
+            # means nothing; over repeated codes it would be 0).
+            k = min(self.min_samples, len(codes) - 1)
+            dist, _ = NearestNeighbors(n_neighbors=k + 1).fit(codes).kneighbors(codes)
+            self.clusterer.set_params(eps=float(np.quantile(dist[:, k], 0.9)) or 1.0)
+        self.clusterer.fit(codes, sample_weight=counts)
+        core = self.clusterer.core_sample_indices_
+        self._core_labels = self.clusterer.labels_[core]
+        self._core = NearestNeighbors(n_neighbors=1).fit(codes[core]) if len(core) else None
+        self._global = NearestNeighbors().fit(Z)     # queries outside every cluster search all of z
+        return self.clusterer.labels_[inverse.reshape(-1)]
 
     def _assign(self, Z):
         if self.segmenter == "kmeans":
@@ -54,7 +67,7 @@ class SegmentRegressor:
         if self._core is None:
             return np.full(len(Z), -1)
         dist, idx = self._core.kneighbors(Z)
-        labels = self.labels_[self.clusterer.core_sample_indices_[idx[:, 0]]]
+        labels = self._core_labels[idx[:, 0]]
         return np.where(dist[:, 0] <= self.clusterer.eps, labels, -1)
 
     def predict(self, Z):

@@ -5,7 +5,9 @@ import pytest
 
 pytest.importorskip("torch")
 import reference
-from sklearn.cluster import KMeans
+from sklearn.cluster import DBSCAN, KMeans
+from sklearn.metrics import adjusted_rand_score
+from sklearn.neighbors import NearestNeighbors
 
 from gbrl_adapter.approximator import ValueApproximator
 from gbrl_adapter.vae import LatentEncoder
@@ -76,6 +78,32 @@ def test_dbscan_noise_queries_use_the_whole_space(encoder):
     zeros = np.zeros(len(Z), dtype=int)
     dist, idx = reference.kneighbors(Zq, Z, zeros, zeros, np.zeros(20, int), np.zeros(20, int), 3, "global")
     np.testing.assert_allclose(r_hat, (reference.weights(dist) * rewards[idx]).sum(1), rtol=1e-10)
+
+
+def test_dbscan_on_repeated_codes_matches_dbscan_on_every_row(encoder):
+    """DBSCAN runs on the distinct codes, weighted by their counts: the same core samples and
+    the same clusters among them as scikit-learn's DBSCAN on all rows, and eps from the distinct
+    codes (on the rows, most of whose 5th neighbours are copies, the heuristic gave 0)."""
+    obs, actions, rewards, values = small_dstar(120, 6)
+    repeat = np.random.default_rng(7).integers(1, 7, size=120)
+    obs, actions = np.repeat(obs, repeat, axis=0), np.repeat(actions, repeat, axis=0)
+    rewards, values = np.repeat(rewards, repeat), np.repeat(values, repeat)
+    Z = encoder.encode(obs, actions)
+    approx = ValueApproximator(encoder, segmenter="dbscan", n_neighbors=3)
+    approx.fit(obs, actions, rewards, values)
+    eps = approx.regressor.clusterer.eps
+    codes = np.unique(Z, axis=0)
+    dist, _ = NearestNeighbors(n_neighbors=6).fit(codes).kneighbors(codes)
+    assert eps == float(np.quantile(dist[:, 5], 0.9)) > 0
+    full = DBSCAN(eps=eps, min_samples=5).fit(Z)
+    core = np.zeros(len(Z), bool)
+    core[full.core_sample_indices_] = True
+    ours = approx.regressor.labels_
+    assert core.sum() > 0 and len(np.unique(full.labels_[core])) > 1
+    core_codes = {tuple(c) for c in approx.regressor.clusterer.components_}
+    np.testing.assert_array_equal([tuple(z) in core_codes for z in Z], core)
+    assert adjusted_rand_score(full.labels_[core], ours[core]) == 1.0
+    assert np.array_equal(ours == -1, full.labels_ == -1)
 
 
 def test_unfitted_and_unknown_segmenter_are_named(encoder):
