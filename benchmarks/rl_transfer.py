@@ -233,29 +233,34 @@ def _write(path, result):
     os.replace(tmp, path)
 
 
-def _stage1(cache, config):
-    """The finished stage 1 checkpoint in ``cache`` (resumed or run when missing), and its times."""
-    cache.mkdir(parents=True, exist_ok=True)
-    path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
-    if path.exists() and timing.exists():
-        return path, json.loads(timing.read_text())
-    trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
-    (cache / "config.json").write_text(config.to_json())
-    clock = _Clock()
-    trainer.pretrain()
-    timing.write_text(json.dumps(clock.read()))
-    return path, json.loads(timing.read_text())
-
-
-def _stage1_vae(cache, checkpoint, settings):
-    """``Trainer.with_vae(checkpoint, **settings)``, cached in ``cache`` like ``_stage1``."""
+def _cached_stage1(cache, build):
+    """The finished stage 1 checkpoint in ``cache`` and its times; when it is missing,
+    ``build(path)`` writes it and returns the times (a ``_Clock`` reading)."""
     cache.mkdir(parents=True, exist_ok=True)
     path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
     if not (path.exists() and timing.exists()):
+        timing.write_text(json.dumps(build(path)))
+    return path, json.loads(timing.read_text())
+
+
+def _stage1(cache, config):
+    """Stage 1 in ``cache``: resumed from an interrupted checkpoint, or run."""
+    def build(path):
+        trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
+        (cache / "config.json").write_text(config.to_json())
+        clock = _Clock()
+        trainer.pretrain()
+        return clock.read()
+    return _cached_stage1(cache, build)
+
+
+def _stage1_vae(cache, checkpoint, settings):
+    """``Trainer.with_vae(checkpoint, **settings)`` in ``cache``."""
+    def build(path):
         clock = _Clock()
         Trainer.with_vae(checkpoint, run_dir=cache, **settings)
-        timing.write_text(json.dumps(clock.read()))
-    return path, json.loads(timing.read_text())
+        return clock.read()
+    return _cached_stage1(cache, build)
 
 
 def run_one(pair, row, seed, steps, cache):
@@ -454,21 +459,20 @@ def _vae_lines(rows):
     """R^2 of Q_hat against the critic's Q for each VAE: the paper's (the zero-shot and gbrl
     rows' diagnostics) and each VAE row's. Its stage 1 agent is the zero-shot row's, so on a seed
     both probe the same transitions, and only the VAE differs."""
-    sources = [(name, ROWS[name][0], "diagnostics_simple", "diagnostics_before", "diagnostics")
-               for name in VAE_ROWS if name in rows]
+    sources = [(ROWS[name][0], (name, "diagnostics_simple"), (name, "diagnostics_before"),
+                (name, "diagnostics")) for name in VAE_ROWS if name in rows]
     if not sources:
         return []
-    sources.insert(0, (None, "the paper's VAE (zero-shot, gbrl rows)", "diagnostics_simple",
-                       "diagnostics", "diagnostics"))
+    sources.insert(0, ("the paper's VAE (zero-shot, gbrl rows)", ("zero-shot", "diagnostics_simple"),
+                       ("zero-shot", "diagnostics"), ("gbrl", "diagnostics")))
     parts = [(f"balls, scope {scope}", scope) for scope in SCOPES] + [("kNN over s, no VAE", "obs_knn")]
     out = ["", ("R^2 of Q_hat against the critic's Q on the probe pairs, by VAE (the values the "
                 "approximation is built from; 1 keeps them all, 0 = predicting their mean):"), "",
            "| VAE | balls probed in | " + " | ".join(label for label, _ in parts) + " |",
            "|---|---|" + "---:|" * len(parts)]
-    for name, label, simple, before, after in sources:
-        for where, (row, key) in (("simple scenario, stage 1", (name or "zero-shot", simple)),
-                                  ("complex, before stage 2", (name or "zero-shot", before)),
-                                  ("complex, after stage 2", (name or "gbrl", after))):
+    for label, *places in sources:
+        for where, (row, key) in zip(("simple scenario, stage 1", "complex, before stage 2",
+                                      "complex, after stage 2"), places):
             diags = [r[key] for r in rows.get(row, []) if key in r]
             if diags:
                 cells = [_ms([d.get(part, {}).get("q_hat_r2_critic", np.nan) for d in diags])
