@@ -1,7 +1,8 @@
 """GBRL's transfer results against the paper's baselines and ablations (Sec. 4, Tables 1, 2, 12, Fig. 5).
 
 For each pair (a simple and a complex scenario with one backbone) and seed, stage 1 runs once in
-the simple scenario and is cached; every row then starts from that checkpoint, except "scratch"
+the simple scenario and is cached (one cache per stage 1 budget, shared by every stage 2 budget);
+every row then starts from that checkpoint, except "scratch"
 (trains in the complex scenario only). A row with other VAE settings (``VAE_ROWS``) starts from
 that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
 (``Trainer.with_vae``: the agent and D* do not depend on the VAE):
@@ -263,8 +264,9 @@ def _stage1_vae(cache, checkpoint, settings):
     return _cached_stage1(cache, build)
 
 
-def run_one(pair, row, seed, steps, cache):
-    """Train and evaluate one (pair, row, seed); return the result that gets stored."""
+def run_one(pair, row, seed, steps, cache, stage1_cache):
+    """Train and evaluate one (pair, row, seed); return the result that gets stored. Its run
+    directory is in ``cache``, the stage 1 checkpoints it starts from in ``stage1_cache``."""
     settings, _ = PAIRS[pair]
     pre, fine = steps
     config = Config(seed=seed, pretrain_steps=pre, finetune_steps=fine, **settings)
@@ -283,22 +285,23 @@ def run_one(pair, row, seed, steps, cache):
         result.update(stage1_steps=0, complex_steps=pre + fine, **clock.read())
         result["curve"] = _curve(run_dir, complex_id)
     else:
-        stage1_dir = Path(cache) / "stage1" / f"seed{seed}"
+        stage1_dir = Path(stage1_cache) / "stage1" / f"seed{seed}"
         checkpoint, stage1_time = _stage1(stage1_dir, config)
         result["stage1"] = stage1_time
+        budget = {"finetune_steps": fine}     # stage 1 does not read it: one stage 1 for any budget
         if row in VAE_ROWS:
-            checkpoint, result["stage1_vae"] = _stage1_vae(Path(cache) / f"stage1-{row}" / f"seed{seed}",
+            checkpoint, result["stage1_vae"] = _stage1_vae(Path(stage1_cache) / f"stage1-{row}" / f"seed{seed}",
                                                            checkpoint, VAE_ROWS[row])
             before = Trainer.load(checkpoint)     # a copy: a probe moves the agent's generators;
             result["diagnostics_before"] = diagnose(before, EVAL_SEED + 1)   # the zero-shot row's order
             result["diagnostics_simple"] = diagnose(before, EVAL_SEED + 1, before.simple_id)
         if row == "zero-shot":
-            trainer = Trainer.load(checkpoint)
+            trainer = Trainer.load(checkpoint, overrides=budget)
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1_dir, trainer.complex_id)
         else:
-            trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides=ROWS[row][1])
+            trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
             clock = _Clock()
             trainer.finetune()
@@ -314,7 +317,7 @@ def run_one(pair, row, seed, steps, cache):
     return result
 
 
-def _complete(path, row, seed, cache):
+def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
     scenario's probe, the errors on exact returns, the reference ``_knn_over_observations`` and
     the errors against the critic), recomputed from its cached checkpoint when
@@ -326,7 +329,7 @@ def _complete(path, row, seed, cache):
         return
     result = json.loads(path.read_text())
     missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
-    run_dir = Path(cache) / ("stage1" if row == "zero-shot" else row) / f"seed{seed}"
+    run_dir = (Path(stage1_cache) / "stage1" if row == "zero-shot" else Path(cache) / row) / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
     if not missing or not finished.exists():
         return
@@ -537,13 +540,14 @@ def main():
             default = PAIRS[pair][1]
             steps = (args.pretrain_steps or default, args.finetune_steps or default)
             tag = f"{pair}_{steps[0] // 1000}k+{steps[1] // 1000}k"
+            stage1_cache = args.cache / f"{pair}_{steps[0] // 1000}k"
             for row in args.rows:
                 for seed in range(args.first_seed, args.seeds):
                     path = args.results / tag / row / f"seed{seed}.json"
                     if path.exists():
-                        _complete(path, row, seed, args.cache / tag)
+                        _complete(path, row, seed, args.cache / tag, stage1_cache)
                         continue
-                    result = run_one(pair, row, seed, steps, args.cache / tag)
+                    result = run_one(pair, row, seed, steps, args.cache / tag, stage1_cache)
                     _write(path, result)
                     print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
                           f"({result['cpu_s']:.0f} CPU s)", flush=True)
