@@ -27,7 +27,11 @@ Q_hat's errors are given on all probe transitions and on the "exact" ones, whose
 return is the value a critic estimates (the episode terminated, or its time limit is far
 enough away). Stored results are skipped (a zero-shot or gbrl result with older diagnostics
 gets them recomputed from its cached checkpoint), so the grid completes across sessions; the
-tables and figures are built from the stored files alone.
+tables and figures are built from the stored files alone. Beside each row's final evaluation
+(30 episodes of the last policy) they give its late-training success, the mean of the learning
+curve's 10-episode evaluations (the run seed's own 10 episodes, the same for every row of a
+seed) over the last quarter of its training: one final policy's success moves by 0.1-0.3
+between evaluations 5k steps apart.
 
     python benchmarks/rl_transfer.py --pairs gridmaze-td3 --seeds 5     # run what is missing, report
     python benchmarks/rl_transfer.py --report                           # tables + figures only
@@ -367,33 +371,54 @@ def _ms(values):
     return text if finite.size == values.size else f"{text} ({finite.size} of {values.size} seeds)"
 
 
+LATE = 0.25   # the share of a row's training whose evaluations give its late-training success
+
+
+def late_success(result):
+    """Mean 10-episode success of the evaluations in the complex scenario over the last quarter
+    of the row's training: stage 2's for the fine-tuned rows, stage 1's for zero-shot (its curve),
+    the whole run's for scratch. A steadier read than the one final evaluation, whose policy's
+    success moves by 0.1-0.3 between evaluations 5k steps apart; nan where nothing was logged."""
+    curve = np.asarray(result["curve"], float).reshape(-1, 3)
+    if curve.size == 0:
+        return float("nan")
+    return float(curve[curve[:, 0] > (1 - LATE) * curve[:, 0].max(), 1].mean())
+
+
 def report(results, figures):
     """Markdown tables from the stored results, and one learning-curve figure per pair."""
     lines = []
     for pair, rows in load_results(results).items():
         lines += [f"### {pair}", "",
-                  ("| row | success (mean ± sd) | return (mean ± sd) | seeds | complex-scenario steps | "
-                  "CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|"]
+                  ("| row | success (mean ± sd) | return (mean ± sd) | late-training success | seeds | "
+                   "complex-scenario steps | CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|---:|"]
         for name in ROWS:
             if name not in rows:
                 continue
             rs = rows[name]
             lines.append(f"| {ROWS[name][0]} | {_ms([r['complex']['success'] for r in rs])} | "
-                         f"{_ms([r['complex']['return'] for r in rs])} | {len(rs)} | "
+                         f"{_ms([r['complex']['return'] for r in rs])} | "
+                         f"{_ms([late_success(r) for r in rs])} | {len(rs)} | "
                          f"{rs[0]['complex_steps']} | {np.median([r['cpu_s'] for r in rs]):.0f} |")
+        lines.append(f"\nsuccess and return: the final evaluation, {EPISODES} greedy episodes; late-training "
+                     f"success: the mean of the 10-episode evaluations over the last {LATE:.0%} of the "
+                     "row's training (zero-shot: of stage 1, scratch: of its whole run)")
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
-        lines += _target_lines(rows) + _diagnostic_lines(rows) + _vae_lines(rows) + [""]
+        lines += _target_lines(rows, lambda r: r["complex"]["success"], "final success")
+        lines += _target_lines(rows, late_success, "late-training success")
+        lines += _diagnostic_lines(rows) + _vae_lines(rows) + [""]
         _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
     return "\n".join(lines)
 
 
-def _target_lines(rows):
+def _target_lines(rows, measure, what):
+    """The issue's target checks on one measure of success (``measure`` of a result)."""
     if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
         return []
-    success = {k: {r["seed"]: r["complex"]["success"] for r in rows[k]} for k in rows}
+    success = {k: {r["seed"]: measure(r) for r in rows[k]} for k in rows}
 
     def paired(*names):
         """The rows' successes over the seeds they all have, and how many those are."""
@@ -405,8 +430,8 @@ def _target_lines(rows):
         return []
     ratio = g.mean() / w.mean() if w.mean() > 0 else float("nan")
     spread = max(g.std(), z.std())
-    out = [(f"\ntarget checks, over the seeds each comparison's rows share: GBRL / with-reward "
-            f"success = {ratio:.2f} (target >= 0.90); GBRL - zero-shot = {g.mean() - z.mean():+.2f} "
+    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: GBRL / "
+            f"with-reward = {ratio:.2f} (target >= 0.90); GBRL - zero-shot = {g.mean() - z.mean():+.2f} "
             f"against a seed spread of {spread:.2f} ({n} seeds)")]
     for name in ("knn", "kmeans", "dbscan", *VAE_ROWS):
         if name in success:
