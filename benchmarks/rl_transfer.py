@@ -268,6 +268,11 @@ def _stage1_vae(cache, checkpoint, settings):
     return _cached_stage1(cache, build)
 
 
+def stage1_dir(stage1_cache, seed, vae_row=None):
+    """Where a seed's stage 1 is cached: the backbone's, or that of a row with other VAE settings."""
+    return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
+
+
 def run_one(pair, row, seed, steps, cache, stage1_cache):
     """Train and evaluate one (pair, row, seed); return the result that gets stored. Its run
     directory is in ``cache``, the stage 1 checkpoints it starts from in ``stage1_cache``."""
@@ -289,13 +294,12 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
         result.update(stage1_steps=0, complex_steps=pre + fine, **clock.read())
         result["curve"] = _curve(run_dir, complex_id)
     else:
-        stage1_dir = Path(stage1_cache) / "stage1" / f"seed{seed}"
-        checkpoint, stage1_time = _stage1(stage1_dir, config)
+        checkpoint, stage1_time = _stage1(stage1_dir(stage1_cache, seed), config)
         result["stage1"] = stage1_time
         budget = {"finetune_steps": fine}     # stage 1 does not read it: one stage 1 for any budget
         if row in VAE_ROWS:
-            checkpoint, result["stage1_vae"] = _stage1_vae(Path(stage1_cache) / f"stage1-{row}" / f"seed{seed}",
-                                                           checkpoint, VAE_ROWS[row])
+            checkpoint, result["stage1_vae"] = _stage1_vae(stage1_dir(stage1_cache, seed, row), checkpoint,
+                                                           VAE_ROWS[row])
             before = Trainer.load(checkpoint)     # a copy: a probe moves the agent's generators;
             result["diagnostics_before"] = diagnose(before, EVAL_SEED + 1)   # the zero-shot row's order
             result["diagnostics_simple"] = diagnose(before, EVAL_SEED + 1, before.simple_id)
@@ -303,7 +307,7 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
             trainer = Trainer.load(checkpoint, overrides=budget)
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
-            result["curve"] = _curve(stage1_dir, trainer.complex_id)
+            result["curve"] = _curve(stage1_dir(stage1_cache, seed), trainer.complex_id)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
@@ -333,7 +337,7 @@ def _complete(path, row, seed, cache, stage1_cache):
         return
     result = json.loads(path.read_text())
     missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
-    run_dir = (Path(stage1_cache) / "stage1" if row == "zero-shot" else Path(cache) / row) / f"seed{seed}"
+    run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
     if not missing or not finished.exists():
         return
