@@ -516,19 +516,23 @@ def _vae_lines(rows):
 def _figure(pair, rows, path):
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    zero = np.mean([r["complex"]["success"] for r in rows.get("zero-shot", [])] or [np.nan])
+    # the curves' 10 episodes are each seed's own: the zero-shot policy's point at step 0 is its
+    # last evaluation of stage 1, and the reference line stage 1's late-training success
+    start = {r["seed"]: r["curve"][-1][1] for r in rows.get("zero-shot", []) if r["curve"]}
+    zero = np.mean([late_success(r) for r in rows.get("zero-shot", [])] or [np.nan])
     for name, rs in rows.items():
         if name == "zero-shot" or not rs[0]["curve"]:
             continue
         steps = np.array([p[0] for p in rs[0]["curve"]])
-        success = np.array([[p[1] for p in r["curve"]] for r in rs if len(r["curve"]) == len(steps)])
-        if name != "scratch":
-            steps, success = np.r_[0, steps], np.c_[np.full(len(success), zero), success]
+        rs = [r for r in rs if len(r["curve"]) == len(steps)]
+        success = np.array([[p[1] for p in r["curve"]] for r in rs])
+        if name != "scratch" and all(r["seed"] in start for r in rs):
+            steps, success = np.r_[0, steps], np.c_[[start[r["seed"]] for r in rs], success]
         mean, sd = success.mean(0), success.std(0)
         ax.plot(steps, mean, marker="o", ms=3, label=f"{name} ({len(success)} seeds)")
         ax.fill_between(steps, mean - sd, mean + sd, alpha=0.15)
     if np.isfinite(zero):
-        ax.axhline(zero, color="grey", ls="--", lw=1, label="zero-shot")
+        ax.axhline(zero, color="grey", ls="--", lw=1, label="zero-shot: late stage 1")
     ax.set_xlabel("steps in the complex scenario")
     ax.set_ylabel("greedy success rate (10 episodes)")
     ax.set_title(pair)
