@@ -16,6 +16,8 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
     gbrl-kl0.05, vanilla-kl0.05    VAE variants: KL weight 0.05 (the paper's 0.5), with and without
                 the dynamics head; their results add the diagnostics of their stage 1 balls
+    obs-balls   ablation without the VAE: the balls segment the observation s itself (the
+                diagnostics' "kNN over s" reference, with the balls), stage 1 by ``Trainer.with_vae``
 
 Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<row>/seed<N>.json
 as soon as it finishes, with its config, wall and CPU time, learning curve, git commit and, for the
@@ -89,9 +91,11 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
+    "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
 }
 VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05},
-            "vanilla-kl0.05": {"vanilla_vae": True, "kl_weight": 0.05}}   # row: Trainer.with_vae settings
+            "vanilla-kl0.05": {"vanilla_vae": True, "kl_weight": 0.05},
+            "obs-balls": {"representation": "observation"}}   # row: Trainer.with_vae settings
 DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
 PROBE_STEPS = 3000

@@ -16,6 +16,28 @@ from granular_ball import GranularBallRegressor
 from granular_ball.regression import similarity_weights
 
 SEGMENTERS = ("gb", "kmeans", "dbscan")
+REPRESENTATIONS = ("vae", "observation")
+
+
+class ObservationEncoder:
+    """The representation without a VAE, an ablation: a pair (s, a) is represented by its
+    observation s itself, in its own units (the action is left out, as a value of s' is what
+    Eq. 3's target needs). It has nothing to learn; it stands where a ``LatentEncoder`` does."""
+
+    def train(self, data, steps):
+        """Nothing to fit: the identity needs no training (a ``LatentEncoder``'s Eq. 9 steps)."""
+        return {}
+
+    def encode(self, obs, actions):
+        """s as C-contiguous float64 (the balls' input)."""
+        return np.ascontiguousarray(obs, dtype=np.float64)
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        if state:
+            raise ValueError("a VAE's state cannot be loaded into the observation representation")
 
 
 class SegmentRegressor:
@@ -89,7 +111,7 @@ class SegmentRegressor:
 class ValueApproximator:
     """Holds D*'s latent codes with their reward and value; answers (r_hat, Q_hat) for new pairs.
 
-    ``encoder`` is a ``LatentEncoder``; ``values`` are the critic's Q(s, a) (V(s) for PPO).
+    ``encoder`` is a ``LatentEncoder`` (or an ``ObservationEncoder``); ``values`` are the critic's Q(s, a) (V(s) for PPO).
     """
 
     def __init__(self, encoder, *, segmenter="gb", n_neighbors=5, scope="ball", min_capacity=10,

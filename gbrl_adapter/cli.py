@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from .agents import AGENTS
-from .approximator import SEGMENTERS
+from .approximator import REPRESENTATIONS, SEGMENTERS
 from .config import Config
 from .scenarios import SCENARIOS
 from .training import CHECKPOINT, Trainer, evaluate, read_checkpoint
@@ -40,6 +40,8 @@ HELP = {
     "buffer_size": "capacity of the replay buffer D",
     "exploration_noise": "std of the Gaussian action noise (DDPG, TD3)",
     "rollout_steps": "PPO rollout length",
+    "representation": "what the balls segment: vae (the latent z, the paper) or observation (s itself, "
+                      "an ablation without the VAE)",
     "latent_dim": "dimension of the latent space z",
     "vae_hidden": "hidden width of the VAE (Table 4)",
     "vae_lr": "VAE learning rate",
@@ -60,7 +62,8 @@ HELP = {
                       "stage 1's samples and values",
 }
 CHOICES = {"scenario": sorted(SCENARIOS), "algo": sorted(AGENTS), "segmenter": list(SEGMENTERS),
-           "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"]}
+           "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"],
+           "representation": list(REPRESENTATIONS)}
 
 
 def _add_config_options(parser):

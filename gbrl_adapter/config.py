@@ -33,7 +33,8 @@ class Config:
     buffer_size: int = 100_000
     exploration_noise: float = 0.1
     rollout_steps: int = 1024
-    # representation (Table 4, Sec. C.3)
+    # representation (Table 4, Sec. C.3); "observation": no VAE, the balls segment s (an ablation)
+    representation: str = "vae"
     latent_dim: int = 5
     vae_hidden: int = 256
     vae_lr: float = 1e-4

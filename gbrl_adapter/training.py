@@ -39,7 +39,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .agents import AGENTS
-from .approximator import ValueApproximator
+from .approximator import REPRESENTATIONS, ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
 from .config import Config
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
@@ -128,12 +128,18 @@ class Trainer:
         if self.discrete:
             kwargs["discrete"] = True
         self.agent = AGENTS[config.algo](obs_dim, n_actions, **kwargs)
-        self.encoder = LatentEncoder(obs_dim, n_actions, latent_dim=config.latent_dim,
-                                     hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
-                                     lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
-                                     scale_delta=config.scale_delta,
-                                     conditional=config.conditional_decoder,
-                                     batch_size=config.batch_size, seed=config.seed, device=config.device)
+        if config.representation not in REPRESENTATIONS:
+            raise ValueError(f"unknown representation {config.representation!r}; known: {REPRESENTATIONS}")
+        if config.representation == "observation":
+            self.encoder = ObservationEncoder()
+        else:
+            self.encoder = LatentEncoder(obs_dim, n_actions, latent_dim=config.latent_dim,
+                                         hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
+                                         lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
+                                         scale_delta=config.scale_delta,
+                                         conditional=config.conditional_decoder,
+                                         batch_size=config.batch_size, seed=config.seed,
+                                         device=config.device)
         self._n_actions = n_actions
         self.approximator = self._new_approximator()
         self.replay = ReplayBuffer(obs_dim, stored_action_dim, config.buffer_size)
@@ -482,8 +488,9 @@ BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes"
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity"}
-VAE_KEYS = {"latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta", "vanilla_vae",
-            "conditional_decoder", "scale_delta", "vae_every", "vae_steps"}   # what only the VAE reads
+VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",
+            "vanilla_vae", "conditional_decoder", "scale_delta", "vae_every",
+            "vae_steps"}   # what only the representation (the VAE) reads
 
 
 def read_checkpoint(path):

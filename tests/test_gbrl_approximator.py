@@ -9,7 +9,7 @@ from sklearn.cluster import DBSCAN, KMeans
 from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
-from gbrl_adapter.approximator import ValueApproximator
+from gbrl_adapter.approximator import ObservationEncoder, ValueApproximator
 from gbrl_adapter.vae import LatentEncoder
 
 
@@ -49,6 +49,26 @@ def test_gb_approximation_equals_brute_force(encoder, scope, k):
     np.testing.assert_allclose(r_hat, r_ref, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(q_hat, q_ref, rtol=1e-10, atol=1e-12)
     assert approx.n_segments == approx.regressor.clusterer_.balls_.n_balls > 1
+
+
+@pytest.mark.parametrize("scope", ["ball", "global"])
+def test_observation_representation_is_eq15_over_s(scope):
+    """Without the VAE the balls segment s itself; the action does not move the answer."""
+    obs, actions, rewards, values = small_dstar(300, 6)
+    q_obs, q_actions, _, _ = small_dstar(50, 7)
+    encoder = ObservationEncoder()
+    approx = ValueApproximator(encoder, n_neighbors=4, scope=scope).fit(obs, actions, rewards, values)
+    r_hat, q_hat = approx.predict(q_obs, q_actions)
+    Z, Zq = obs.astype(np.float64), q_obs.astype(np.float64)
+    assert encoder.encode(q_obs, q_actions).flags.c_contiguous
+    np.testing.assert_array_equal(encoder.encode(q_obs, q_actions), Zq)
+    r_ref, q_ref = brute_force_gb(approx, Z, Zq, rewards, values, 4, scope)
+    np.testing.assert_allclose(r_hat, r_ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(q_hat, q_ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(approx.predict(q_obs, -q_actions)[1], q_hat)
+    assert encoder.train({"obs": obs}, 10) == {} and encoder.state_dict() == {}
+    with pytest.raises(ValueError, match="observation representation"):
+        encoder.load_state_dict({"model": {}})
 
 
 def test_kmeans_segmenter_equals_brute_force(encoder):

@@ -34,7 +34,8 @@ def stage1(request, tmp_path_factory):
 def parameters(trainer):
     tensors = [p.detach().clone() for m in trainer.agent.modules().values()
                if isinstance(m, torch.nn.Module) for p in m.parameters()]
-    return tensors + [p.detach().clone() for p in trainer.encoder.model.parameters()]
+    vae = getattr(trainer.encoder, "model", None)         # None: the observation representation
+    return tensors + ([] if vae is None else [p.detach().clone() for p in vae.parameters()])
 
 
 def assert_same(a, b):
@@ -184,6 +185,31 @@ def test_with_vae_is_the_stage1_those_vae_settings_run(stage1, settings, tmp_pat
     again = Trainer.load(tmp_path / "derived" / CHECKPOINT)     # it wrote a usable checkpoint
     again.finetune()
     assert again.stage == "done"
+
+
+def test_with_vae_gives_the_observation_representation_stage1(stage1, tmp_path):
+    """The ablation without the VAE from a finished stage 1: the same agent and D* as a whole
+    stage 1 run with it, balls over s, and a stage 2 that runs and resumes from its checkpoint."""
+    config = dataclasses.replace(Trainer.load(stage1).config, representation="observation")
+    full = Trainer(config, run_dir=tmp_path / "full")
+    full.pretrain()
+    derived = Trainer.with_vae(stage1, run_dir=tmp_path / "derived", representation="observation")
+    assert derived.config == full.config
+    assert_same(parameters(full), parameters(derived))
+    assert_same(parameters(derived), parameters(Trainer.load(stage1))[:len(parameters(derived))])
+    data = full.dstar.arrays()
+    labels = derived.label(data["obs"][:60], data["actions"][:60])
+    np.testing.assert_array_equal(full.label(data["obs"][:60], data["actions"][:60]), labels)
+    assert derived.approximator.regressor.clusterer_.balls_.centers.shape[1] == data["obs"].shape[1]
+    again = Trainer.load(tmp_path / "derived" / CHECKPOINT)
+    np.testing.assert_array_equal(again.label(data["obs"][:60], data["actions"][:60]), labels)
+    again.finetune()
+    assert again.stage == "done"
+
+
+def test_unknown_representation_is_refused():
+    with pytest.raises(ValueError, match="unknown representation 'pixels'"):
+        Trainer(tiny(representation="pixels"))
 
 
 def test_with_vae_refuses_other_settings_and_unfinished_stage1(stage1, tmp_path):
