@@ -111,7 +111,8 @@ class SegmentRegressor:
 class ValueApproximator:
     """Holds D*'s latent codes with their reward and value; answers (r_hat, Q_hat) for new pairs.
 
-    ``encoder`` is a ``LatentEncoder`` (or an ``ObservationEncoder``); ``values`` are the critic's Q(s, a) (V(s) for PPO).
+    ``encoder`` is a ``LatentEncoder`` (or an ``ObservationEncoder``); ``values`` are the
+    critic's Q(s, a) (V(s) for PPO).
     """
 
     def __init__(self, encoder, *, segmenter="gb", n_neighbors=5, scope="ball", min_capacity=10,
