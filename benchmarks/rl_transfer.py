@@ -27,7 +27,9 @@ read there for diagnosis only); for the zero-shot row also in the simple scenari
 1's samples came from, so that a bad approximation and a failed transfer can be told apart.
 Q_hat's errors are given on all probe transitions and on the "exact" ones, whose Monte-Carlo
 return is the value a critic estimates (the episode terminated, or its time limit is far
-enough away). Stored results are skipped (a zero-shot or gbrl result with older diagnostics
+enough away). The zero-shot row adds a long probe of each scenario (30 episodes: 3000 steps are
+under 4 of PointMaze Large's episodes, too few to meet its sparse reward), where the balls' Q_hat
+and stage 1's critic are both scored against the true returns. Stored results are skipped (a zero-shot or gbrl result with older diagnostics
 gets them recomputed from its cached checkpoint), so the grid completes across sessions; the
 tables and figures are built from the stored files alone. Beside each row's final evaluation
 (30 episodes of the last policy) they give its late-training success, the mean of the learning
@@ -99,6 +101,7 @@ VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05}
 DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
 PROBE_STEPS = 3000
+LONG_PROBE_EPISODES = 30    # the zero-shot row's long probes: enough episodes to see rewards
 SCOPES = ("ball", "cluster", "global")
 
 
@@ -171,14 +174,22 @@ def _knn_over_observations(trainer, obs):
     return (weights * data["rewards"][:n][idx]).sum(axis=1), (weights * values[idx]).sum(axis=1)
 
 
-def diagnose(trainer, seed, env_id=None):
+def episode_limit(env_id):
+    """The time limit of an episode of ``env_id``: gymnasium's, GridMaze's or MiniGrid's."""
+    env = make_env(env_id)
+    limit = (env.spec.max_episode_steps or getattr(env.unwrapped, "max_episode_steps", None)
+             or env.unwrapped.max_steps)
+    env.close()
+    return int(limit)
+
+
+def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns, and
     against the critic's Q on the same pairs: how much of the values the balls were built from
-    the approximation keeps) on a probe of ``env_id`` (default: the complex scenario), per scope
-    when the segmentation is the balls, and for ``_knn_over_observations`` ("obs_knn"); the
-    critic's own Q too."""
-    obs, actions, rewards, returns, exact = _probe(trainer, PROBE_STEPS, seed,
-                                                   env_id or trainer.complex_id)
+    the approximation keeps) on a probe of ``steps`` steps in ``env_id`` (default: the complex
+    scenario), per scope when the segmentation is the balls, and for ``_knn_over_observations``
+    ("obs_knn"); the critic's own Q too."""
+    obs, actions, rewards, returns, exact = _probe(trainer, steps, seed, env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
@@ -324,22 +335,36 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
     if row in ("zero-shot", "gbrl", *VAE_ROWS):
         result["diagnostics"] = diagnose(trainer, EVAL_SEED + 1)
     if row == "zero-shot":
-        result["diagnostics_simple"] = diagnose(trainer, EVAL_SEED + 1, trainer.simple_id)
+        for key, env_id, probe_steps in _zero_shot_probes(trainer):
+            result[key] = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
     result["provenance"] = _provenance()
     return result
 
 
+ZERO_SHOT_KEYS = ("diagnostics_simple", "diagnostics_long_simple", "diagnostics_long")
+
+
+def _zero_shot_probes(trainer):
+    """(key, scenario, steps) of the zero-shot row's probes after its complex-scenario one, in
+    the order they run: the simple scenario's, then a probe of ``LONG_PROBE_EPISODES`` episodes
+    in each scenario, long enough to meet rewards (3000 steps are under 4 of PointMaze Large's
+    800-step episodes), so that Q_hat and the critic can be scored against the true returns."""
+    long = [(env_id, LONG_PROBE_EPISODES * episode_limit(env_id))
+            for env_id in (trainer.simple_id, trainer.complex_id)]
+    return [(key, *probe) for key, probe in zip(ZERO_SHOT_KEYS, [(trainer.simple_id, PROBE_STEPS), *long])]
+
+
 def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
-    scenario's probe, the errors on exact returns, the reference ``_knn_over_observations`` and
-    the errors against the critic), recomputed from its cached checkpoint when
-    that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
+    scenario's probe, the errors on exact returns, the reference ``_knn_over_observations``, the
+    errors against the critic, the zero-shot row's long probes), recomputed from its cached
+    checkpoint when that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
     run in ``run_one``'s order, so that their exploration noise is the same; the recomputed
     diagnostics carry the provenance of the code that computed them."""
-    keys = {"zero-shot": ("diagnostics", "diagnostics_simple"), "gbrl": ("diagnostics",)}.get(row, ())
-    if not keys:
+    if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
+    keys = ["diagnostics", *(ZERO_SHOT_KEYS if row == "zero-shot" else ())]
     missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
     run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
@@ -348,9 +373,10 @@ def _complete(path, row, seed, cache, stage1_cache):
     trainer = Trainer.load(run_dir / CHECKPOINT)
     if row == "gbrl" and trainer.stage != "done":
         return
-    for key in keys:
-        new = diagnose(trainer, EVAL_SEED + 1,
-                       trainer.simple_id if key == "diagnostics_simple" else trainer.complex_id)
+    probes = [("diagnostics", trainer.complex_id, PROBE_STEPS),
+              *(_zero_shot_probes(trainer) if row == "zero-shot" else ())]
+    for key, env_id, probe_steps in probes:
+        new = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
         if key in missing:
             old = result.get(key, {}).get("ball", {}).get("q_hat_r2")
             result[key] = {**new, "provenance": _provenance()}
@@ -452,6 +478,10 @@ def _target_lines(rows, measure, what):
 DIAGNOSTICS = (  # (row, key, what the probe saw)
     ("zero-shot", "diagnostics_simple", "stage 1's balls in the simple scenario, where their samples came from"),
     ("zero-shot", "diagnostics", "stage 1's balls in the complex scenario (before stage 2)"),
+    ("zero-shot", "diagnostics_long_simple",
+     f"stage 1's balls in the simple scenario, a long probe ({LONG_PROBE_EPISODES} episodes)"),
+    ("zero-shot", "diagnostics_long", ("stage 1's balls in the complex scenario (before stage 2), "
+                                       f"a long probe ({LONG_PROBE_EPISODES} episodes)")),
     ("gbrl", "diagnostics", "after GBRL's stage 2, in the complex scenario"),
 )
 
