@@ -358,9 +358,10 @@ def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
     scenario's probe, the errors on exact returns, the reference ``_knn_over_observations``, the
     errors against the critic, the zero-shot row's long probes), recomputed from its cached
-    checkpoint when that is here: stage 1's for the zero-shot row, the final one for the gbrl row. The probes
-    run in ``run_one``'s order, so that their exploration noise is the same; the recomputed
-    diagnostics carry the provenance of the code that computed them."""
+    checkpoint when that is here and is the run stored (the same learning curve): stage 1's for
+    the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so
+    that their exploration noise is the same; the recomputed diagnostics carry the provenance of
+    the code that computed them."""
     if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
@@ -372,6 +373,10 @@ def _complete(path, row, seed, cache, stage1_cache):
         return
     trainer = Trainer.load(run_dir / CHECKPOINT)
     if row == "gbrl" and trainer.stage != "done":
+        return
+    if _curve(run_dir, trainer.complex_id) != result["curve"]:
+        print(f"{path}: the cached run is not the one stored (another learning curve); its "
+              "diagnostics are left as they are", flush=True)
         return
     probes = [("diagnostics", trainer.complex_id, PROBE_STEPS),
               *(_zero_shot_probes(trainer) if row == "zero-shot" else ())]
