@@ -29,8 +29,9 @@ Q_hat's errors are given on all probe transitions and on the "exact" ones, whose
 return is the value a critic estimates (the episode terminated, or its time limit is far
 enough away). The zero-shot row adds a long probe of each scenario (30 episodes: 3000 steps are
 under 4 of PointMaze Large's episodes, too few to meet its sparse reward), where the balls' Q_hat
-and stage 1's critic are both scored against the true returns. Stored results are skipped (a zero-shot or gbrl result with older diagnostics
-gets them recomputed from its cached checkpoint), so the grid completes across sessions; the
+and stage 1's critic are both scored against the true returns. Stored results are skipped (a
+zero-shot or gbrl result with older diagnostics gets them recomputed from its cached checkpoint,
+when that is the run stored), so the grid completes across sessions; the
 tables and figures are built from the stored files alone. Beside each row's final evaluation
 (30 episodes of the last policy) they give its late-training success, the mean of the learning
 curve's 10-episode evaluations (the run seed's own 10 episodes, the same for every row of a
@@ -333,25 +334,30 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
     result["config"] = dataclasses.asdict(trainer.config)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
     if row in ("zero-shot", "gbrl", *VAE_ROWS):
-        result["diagnostics"] = diagnose(trainer, EVAL_SEED + 1)
-    if row == "zero-shot":
-        for key, env_id, probe_steps in _zero_shot_probes(trainer):
+        for key, env_id, probe_steps in _probes(trainer, row):
             result[key] = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
     result["provenance"] = _provenance()
     return result
 
 
-ZERO_SHOT_KEYS = ("diagnostics_simple", "diagnostics_long_simple", "diagnostics_long")
+# the keys of ``_probes`` that ``_complete`` brings up to date, per row
+STORED_PROBES = {"zero-shot": ("diagnostics", "diagnostics_simple", "diagnostics_long_simple",
+                               "diagnostics_long"),
+                 "gbrl": ("diagnostics",)}
 
 
-def _zero_shot_probes(trainer):
-    """(key, scenario, steps) of the zero-shot row's probes after its complex-scenario one, in
-    the order they run: the simple scenario's, then a probe of ``LONG_PROBE_EPISODES`` episodes
-    in each scenario, long enough to meet rewards (3000 steps are under 4 of PointMaze Large's
-    800-step episodes), so that Q_hat and the critic can be scored against the true returns."""
-    long = [(env_id, LONG_PROBE_EPISODES * episode_limit(env_id))
-            for env_id in (trainer.simple_id, trainer.complex_id)]
-    return [(key, *probe) for key, probe in zip(ZERO_SHOT_KEYS, [(trainer.simple_id, PROBE_STEPS), *long])]
+def _probes(trainer, row):
+    """(key, scenario, steps) of a row's probes, in the order ``run_one`` and ``_complete`` run
+    them: the complex scenario's; for the zero-shot row then the simple scenario's, and a probe of
+    ``LONG_PROBE_EPISODES`` episodes in each scenario, long enough to meet rewards (3000 steps are
+    under 4 of PointMaze Large's 800-step episodes), so that Q_hat and the critic can be scored
+    against the true returns."""
+    probes = [("diagnostics", trainer.complex_id, PROBE_STEPS)]
+    if row == "zero-shot":
+        probes.append(("diagnostics_simple", trainer.simple_id, PROBE_STEPS))
+        probes += [(key, env_id, LONG_PROBE_EPISODES * episode_limit(env_id)) for key, env_id in
+                   (("diagnostics_long_simple", trainer.simple_id), ("diagnostics_long", trainer.complex_id))]
+    return probes
 
 
 def _complete(path, row, seed, cache, stage1_cache):
@@ -362,10 +368,10 @@ def _complete(path, row, seed, cache, stage1_cache):
     the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so
     that their exploration noise is the same; the recomputed diagnostics carry the provenance of
     the code that computed them."""
-    if row not in ("zero-shot", "gbrl"):
+    keys = STORED_PROBES.get(row, ())
+    if not keys:
         return
     result = json.loads(path.read_text())
-    keys = ["diagnostics", *(ZERO_SHOT_KEYS if row == "zero-shot" else ())]
     missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
     run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
@@ -378,9 +384,7 @@ def _complete(path, row, seed, cache, stage1_cache):
         print(f"{path}: the cached run is not the one stored (another learning curve); its "
               "diagnostics are left as they are", flush=True)
         return
-    probes = [("diagnostics", trainer.complex_id, PROBE_STEPS),
-              *(_zero_shot_probes(trainer) if row == "zero-shot" else ())]
-    for key, env_id, probe_steps in probes:
+    for key, env_id, probe_steps in _probes(trainer, row):
         new = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
         if key in missing:
             old = result.get(key, {}).get("ball", {}).get("q_hat_r2")
