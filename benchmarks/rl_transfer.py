@@ -29,7 +29,8 @@ Q_hat's errors are given on all probe transitions and on the "exact" ones, whose
 return is the value a critic estimates (the episode terminated, or its time limit is far
 enough away). The zero-shot row adds a long probe of each scenario (30 episodes: 3000 steps are
 under 4 of PointMaze Large's episodes, too few to meet its sparse reward), where the balls' Q_hat
-and stage 1's critic are both scored against the true returns. Stored results are skipped (a
+and stage 1's critic are both scored against the true returns; the gbrl row one of the complex
+scenario, which scores the critic that stage 2 trained. Stored results are skipped (a
 zero-shot or gbrl result with older diagnostics gets them recomputed from its cached checkpoint,
 when that is the run stored), so the grid completes across sessions; the
 tables and figures are built from the stored files alone. Beside each row's final evaluation
@@ -102,7 +103,7 @@ VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05}
 DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
 PROBE_STEPS = 3000
-LONG_PROBE_EPISODES = 30    # the zero-shot row's long probes: enough episodes to see rewards
+LONG_PROBE_EPISODES = 30    # the long probes' episodes: enough to see rewards
 SCOPES = ("ball", "cluster", "global")
 
 
@@ -343,21 +344,23 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
 # the keys of ``_probes`` that ``_complete`` brings up to date, per row
 STORED_PROBES = {"zero-shot": ("diagnostics", "diagnostics_simple", "diagnostics_long_simple",
                                "diagnostics_long"),
-                 "gbrl": ("diagnostics",)}
+                 "gbrl": ("diagnostics", "diagnostics_long")}
 
 
 def _probes(trainer, row):
     """(key, scenario, steps) of a row's probes, in the order ``run_one`` and ``_complete`` run
-    them: the complex scenario's; for the zero-shot row then the simple scenario's, and a probe of
-    ``LONG_PROBE_EPISODES`` episodes in each scenario, long enough to meet rewards (3000 steps are
-    under 4 of PointMaze Large's 800-step episodes), so that Q_hat and the critic can be scored
-    against the true returns."""
+    them: the complex scenario's; for the zero-shot row then the simple scenario's; then a probe of
+    ``LONG_PROBE_EPISODES`` episodes, long enough to meet rewards (3000 steps are under 4 of
+    PointMaze Large's 800-step episodes), so that Q_hat and the critic can be scored against the
+    true returns: in each scenario for the zero-shot row, in the complex one for the gbrl row (is
+    the critic that stage 2 trained towards Q_hat better or worse than stage 1's?)."""
     probes = [("diagnostics", trainer.complex_id, PROBE_STEPS)]
+    long = {"zero-shot": (("diagnostics_long_simple", trainer.simple_id),
+                          ("diagnostics_long", trainer.complex_id)),
+            "gbrl": (("diagnostics_long", trainer.complex_id),)}.get(row, ())
     if row == "zero-shot":
         probes.append(("diagnostics_simple", trainer.simple_id, PROBE_STEPS))
-        probes += [(key, env_id, LONG_PROBE_EPISODES * episode_limit(env_id)) for key, env_id in
-                   (("diagnostics_long_simple", trainer.simple_id), ("diagnostics_long", trainer.complex_id))]
-    return probes
+    return probes + [(key, env_id, LONG_PROBE_EPISODES * episode_limit(env_id)) for key, env_id in long]
 
 
 def _complete(path, row, seed, cache, stage1_cache):
@@ -492,6 +495,8 @@ DIAGNOSTICS = (  # (row, key, what the probe saw)
     ("zero-shot", "diagnostics_long", ("stage 1's balls in the complex scenario (before stage 2), "
                                        f"a long probe ({LONG_PROBE_EPISODES} episodes)")),
     ("gbrl", "diagnostics", "after GBRL's stage 2, in the complex scenario"),
+    ("gbrl", "diagnostics_long",
+     f"after GBRL's stage 2, in the complex scenario, a long probe ({LONG_PROBE_EPISODES} episodes)"),
 )
 
 
