@@ -334,33 +334,33 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
-    if row in ("zero-shot", "gbrl", *VAE_ROWS):
+    if row in PROBES:
         for key, env_id, probe_steps in _probes(trainer, row):
             result[key] = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
     result["provenance"] = _provenance()
     return result
 
 
-# the keys of ``_probes`` that ``_complete`` brings up to date, per row
-STORED_PROBES = {"zero-shot": ("diagnostics", "diagnostics_simple", "diagnostics_long_simple",
-                               "diagnostics_long"),
-                 "gbrl": ("diagnostics", "diagnostics_long")}
+# per row, (key, scenario, steps) of its probes, in the order ``run_one`` and ``_complete`` run them
+# (``_complete`` brings the zero-shot and gbrl rows' up to date): the complex scenario's; for the
+# zero-shot row then the simple scenario's; then the long probes (steps None: LONG_PROBE_EPISODES
+# episodes, long enough to meet rewards; 3000 steps are under 4 of PointMaze Large's 800-step
+# episodes), so that Q_hat and the critic are scored against the true returns: in each scenario
+# for the zero-shot row, in the complex one for the gbrl row (is the critic that stage 2 trained
+# towards Q_hat better or worse than stage 1's?)
+PROBES = {"zero-shot": (("diagnostics", "complex", PROBE_STEPS), ("diagnostics_simple", "simple", PROBE_STEPS),
+                        ("diagnostics_long_simple", "simple", None), ("diagnostics_long", "complex", None)),
+          "gbrl": (("diagnostics", "complex", PROBE_STEPS), ("diagnostics_long", "complex", None)),
+          **{name: (("diagnostics", "complex", PROBE_STEPS),) for name in VAE_ROWS}}
 
 
 def _probes(trainer, row):
-    """(key, scenario, steps) of a row's probes, in the order ``run_one`` and ``_complete`` run
-    them: the complex scenario's; for the zero-shot row then the simple scenario's; then a probe of
-    ``LONG_PROBE_EPISODES`` episodes, long enough to meet rewards (3000 steps are under 4 of
-    PointMaze Large's 800-step episodes), so that Q_hat and the critic can be scored against the
-    true returns: in each scenario for the zero-shot row, in the complex one for the gbrl row (is
-    the critic that stage 2 trained towards Q_hat better or worse than stage 1's?)."""
-    probes = [("diagnostics", trainer.complex_id, PROBE_STEPS)]
-    long = {"zero-shot": (("diagnostics_long_simple", trainer.simple_id),
-                          ("diagnostics_long", trainer.complex_id)),
-            "gbrl": (("diagnostics_long", trainer.complex_id),)}.get(row, ())
-    if row == "zero-shot":
-        probes.append(("diagnostics_simple", trainer.simple_id, PROBE_STEPS))
-    return probes + [(key, env_id, LONG_PROBE_EPISODES * episode_limit(env_id)) for key, env_id in long]
+    """``PROBES[row]`` as (key, environment id, steps)."""
+    out = []
+    for key, scenario, steps in PROBES[row]:
+        env_id = trainer.simple_id if scenario == "simple" else trainer.complex_id
+        out.append((key, env_id, steps or LONG_PROBE_EPISODES * episode_limit(env_id)))
+    return out
 
 
 def _complete(path, row, seed, cache, stage1_cache):
@@ -371,11 +371,10 @@ def _complete(path, row, seed, cache, stage1_cache):
     the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so
     that their exploration noise is the same; the recomputed diagnostics carry the provenance of
     the code that computed them."""
-    keys = STORED_PROBES.get(row, ())
-    if not keys:
+    if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
-    missing = [key for key in keys if "obs_knn" not in result.get(key, {})]
+    missing = [key for key, _, _ in PROBES[row] if "obs_knn" not in result.get(key, {})]
     run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
     if not missing or not finished.exists():
