@@ -52,6 +52,7 @@ import copy
 import csv
 import dataclasses
 import functools
+import importlib.metadata
 import json
 import os
 import platform
@@ -215,10 +216,18 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     return out
 
 
+# the packages whose versions a result records: the simulators too, since another version of
+# them (which the project's requirements do not pin) runs another learning curve from one seed
+VERSIONED = {"torch": "torch", "numba": "numba", "sklearn": "scikit-learn", "numpy": "numpy",
+             "gymnasium": "gymnasium", "gymnasium_robotics": "gymnasium-robotics",
+             "mujoco": "mujoco", "minigrid": "minigrid"}
+
+
 @functools.cache
 def _provenance():
-    """The code this process runs: taken once, at its start (``main`` calls it first), so a later
-    commit does not relabel results; ``dirty`` counts tracked files only, not stored results."""
+    """The code this process runs and the versions it runs on: taken once, at its start (``main``
+    calls it first), so a later commit does not relabel results; ``dirty`` counts tracked files
+    only, not stored results."""
     def git(*args):
         try:
             return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True,
@@ -226,14 +235,16 @@ def _provenance():
         except (OSError, subprocess.CalledProcessError):
             return None
 
-    import numba
-    import sklearn
-    import torch
+    def version(package):
+        try:
+            return importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            return None
 
     dirty = git("status", "--porcelain", "--untracked-files=no", "--", "..", ":(exclude)results")
     return {"commit": git("rev-parse", "HEAD"), "dirty": bool(dirty),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
-            "torch": torch.__version__, "numba": numba.__version__, "sklearn": sklearn.__version__,
+            **{name: version(package) for name, package in VERSIONED.items()},
             "date": time.strftime("%Y-%m-%d")}
 
 
@@ -290,19 +301,26 @@ def stage1_dir(stage1_cache, seed, vae_row=None):
     return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
 
 
-def run_one(pair, row, seed, steps, cache, stage1_cache):
+class OtherStage1(RuntimeError):
+    """A seed's cached stage 1 is not the run that its stored zero-shot result came from."""
+
+
+def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
     """Train and evaluate one (pair, row, seed); return the result that gets stored. Its run
-    directory is in ``cache``, the stage 1 checkpoints it starts from in ``stage1_cache``."""
+    directory is in ``cache``, the stage 1 checkpoints it starts from in ``stage1_cache``;
+    ``stage1_curve``, the stored zero-shot result's learning curve, is the one stage 1 must have
+    (the rows of a seed are compared as pairs, so they must start from one stage 1), or else
+    ``OtherStage1`` is raised."""
     settings, _ = PAIRS[pair]
     pre, fine = steps
     config = Config(seed=seed, pretrain_steps=pre, finetune_steps=fine, **settings)
+    complex_id = resolve(config.scenario, config.simple_env, config.complex_env)[1]
     run_dir = Path(cache) / row / f"seed{seed}"
     shutil.rmtree(run_dir, ignore_errors=True)        # an interrupted attempt starts over
     run_dir.mkdir(parents=True)
     result = {"pair": pair, "row": row, "label": ROWS[row][0], "seed": seed,
               "stage1_steps": pre, "complex_steps": fine, "episodes": EPISODES}
     if row == "scratch":
-        complex_id = resolve(config.scenario, config.simple_env, config.complex_env)[1]
         config = dataclasses.replace(config, simple_env=complex_id, complex_env=complex_id,
                                      pretrain_steps=pre + fine)
         trainer = Trainer(config, run_dir=run_dir)
@@ -312,6 +330,11 @@ def run_one(pair, row, seed, steps, cache, stage1_cache):
         result["curve"] = _curve(run_dir, complex_id)
     else:
         checkpoint, stage1_time = _stage1(stage1_dir(stage1_cache, seed), config)
+        if stage1_curve is not None and _curve(stage1_dir(stage1_cache, seed), complex_id) != stage1_curve:
+            raise OtherStage1(f"{pair} seed {seed}: the cached stage 1 has another learning curve "
+                              "than the stored zero-shot result (another version of the code or of "
+                              f"its packages?), so {row} is not run; rerun the seed's stored rows "
+                              "from this stage 1, or the stage 1 they came from")
         result["stage1"] = stage1_time
         budget = {"finetune_steps": fine}     # stage 1 does not read it: one stage 1 for any budget
         if row in VAE_ROWS:
@@ -627,7 +650,13 @@ def main():
                     if path.exists():
                         _complete(path, row, seed, args.cache / tag, stage1_cache)
                         continue
-                    result = run_one(pair, row, seed, steps, args.cache / tag, stage1_cache)
+                    zero_shot = args.results / tag / "zero-shot" / f"seed{seed}.json"
+                    curve = json.loads(zero_shot.read_text())["curve"] if zero_shot.exists() else None
+                    try:
+                        result = run_one(pair, row, seed, steps, args.cache / tag, stage1_cache, curve)
+                    except OtherStage1 as error:
+                        print(error, flush=True)
+                        continue
                     _write(path, result)
                     print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
                           f"({result['cpu_s']:.0f} CPU s)", flush=True)
