@@ -216,6 +216,21 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     return out
 
 
+def _cpu():
+    """The CPU's model and its widest vector extension (torch's kernels differ by instruction set,
+    and so may a learning curve), from /proc/cpuinfo where there is one."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or None
+    model = next((line.split(":", 1)[1].strip() for line in info.splitlines()
+                  if line.startswith("model name")), "")
+    flags = next((line.split(":", 1)[1].split() for line in info.splitlines()
+                  if line.startswith("flags")), [])
+    widest = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), None)
+    return f"{model}, {widest}" if widest else model
+
+
 # the packages whose versions a result records: the simulators too, since another version of
 # them (which the project's requirements do not pin) runs another learning curve from one seed
 VERSIONED = {"torch": "torch", "numba": "numba", "sklearn": "scikit-learn", "numpy": "numpy",
@@ -244,7 +259,7 @@ def _provenance():
     dirty = git("status", "--porcelain", "--untracked-files=no", "--", "..", ":(exclude)results")
     return {"commit": git("rev-parse", "HEAD"), "dirty": bool(dirty),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
-            **{name: version(package) for name, package in VERSIONED.items()},
+            "cpu": _cpu(), **{name: version(package) for name, package in VERSIONED.items()},
             "date": time.strftime("%Y-%m-%d")}
 
 
