@@ -232,7 +232,7 @@ def _cpu():
 
 
 # the packages whose versions a result records: the simulators too, since another version of
-# them (which the project's requirements do not pin) runs another learning curve from one seed
+# them (which the project's requirements do not pin) may run another learning curve from one seed
 VERSIONED = {"torch": "torch", "numba": "numba", "sklearn": "scikit-learn", "numpy": "numpy",
              "gymnasium": "gymnasium", "gymnasium_robotics": "gymnasium-robotics",
              "mujoco": "mujoco", "minigrid": "minigrid"}
@@ -347,9 +347,9 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
         checkpoint, stage1_time = _stage1(stage1_dir(stage1_cache, seed), config)
         if stage1_curve is not None and _curve(stage1_dir(stage1_cache, seed), complex_id) != stage1_curve:
             raise OtherStage1(f"{pair} seed {seed}: the cached stage 1 has another learning curve "
-                              "than the stored zero-shot result (another version of the code or of "
-                              f"its packages?), so {row} is not run; rerun the seed's stored rows "
-                              "from this stage 1, or the stage 1 they came from")
+                              "than the stored zero-shot result (another version of the code, of "
+                              f"its packages or another CPU?), so {row} is not run; rerun the "
+                              "seed's stored rows from this stage 1, or the stage 1 they came from")
         result["stage1"] = stage1_time
         budget = {"finetune_steps": fine}     # stage 1 does not read it: one stage 1 for any budget
         if row in VAE_ROWS:
