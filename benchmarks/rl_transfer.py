@@ -344,8 +344,9 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
         result.update(stage1_steps=0, complex_steps=pre + fine, **clock.read())
         result["curve"] = _curve(run_dir, complex_id)
     else:
-        checkpoint, stage1_time = _stage1(stage1_dir(stage1_cache, seed), config)
-        if stage1_curve is not None and _curve(stage1_dir(stage1_cache, seed), complex_id) != stage1_curve:
+        stage1 = stage1_dir(stage1_cache, seed)
+        checkpoint, stage1_time = _stage1(stage1, config)
+        if stage1_curve is not None and _curve(stage1, complex_id) != stage1_curve:
             raise OtherStage1(f"{pair} seed {seed}: the cached stage 1 has another learning curve "
                               "than the stored zero-shot result (another version of the code, of "
                               f"its packages or another CPU?), so {row} is not run; rerun the "
@@ -362,7 +363,7 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             trainer = Trainer.load(checkpoint, overrides=budget)
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
-            result["curve"] = _curve(stage1_dir(stage1_cache, seed), trainer.complex_id)
+            result["curve"] = _curve(stage1, trainer.complex_id)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
