@@ -471,8 +471,9 @@ def late_success(result):
 
 def report(results, figures):
     """Markdown tables from the stored results, and one learning-curve figure per pair."""
-    lines = []
-    for pair, rows in load_results(results).items():
+    results = load_results(results)
+    lines = _headline_lines(results)
+    for pair, rows in results.items():
         lines += [f"### {pair}", "",
                   ("| row | success (mean ± sd) | return (mean ± sd) | late-training success | seeds | "
                    "complex-scenario steps | CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|---:|"]
@@ -490,18 +491,24 @@ def report(results, figures):
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
-        lines += _target_lines(rows, lambda r: r["complex"]["success"], "final success")
-        lines += _target_lines(rows, late_success, "late-training success")
+        for what, measure in MEASURES:
+            lines += _target_lines(rows, measure, f"{what} success")
         lines += _diagnostic_lines(rows) + _vae_lines(rows) + [""]
         _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
     return "\n".join(lines)
 
 
-def _target_lines(rows, measure, what):
-    """The issue's target checks on one measure of success (``measure`` of a result)."""
+ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
+
+
+def _targets(rows, measure):
+    """The issue's target checks on one measure of success (``measure`` of a result), each over
+    the seeds its rows share: the zero-shot, GBRL and with-reward means, GBRL / with-reward,
+    GBRL - zero-shot against the seed spread, and GBRL minus each ablation or variant (with its
+    seeds); None without the three rows."""
     if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
-        return []
+        return None
     success = {k: {r["seed"]: measure(r) for r in rows[k]} for k in rows}
 
     def paired(*names):
@@ -511,18 +518,58 @@ def _target_lines(rows, measure, what):
 
     (g, w, z), n = paired("gbrl", "reward", "zero-shot")
     if n == 0:
-        return []
-    ratio = g.mean() / w.mean() if w.mean() > 0 else float("nan")
-    spread = max(g.std(), z.std())
-    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: GBRL / "
-            f"with-reward = {ratio:.2f} (target >= 0.90); GBRL - zero-shot = {g.mean() - z.mean():+.2f} "
-            f"against a seed spread of {spread:.2f} ({n} seeds)")]
-    for name in ("knn", "kmeans", "dbscan", *VAE_ROWS):
+        return None
+    others = {}
+    for name in (*ABLATIONS, *VAE_ROWS):
         if name in success:
             (g2, other), n2 = paired("gbrl", name)
             if n2:
-                out.append(f"; GBRL - {name} = {g2.mean() - other.mean():+.2f} ({n2} seeds)")
+                others[name] = (g2.mean() - other.mean(), n2)
+    return {"seeds": n, "means": (z.mean(), g.mean(), w.mean()),
+            "ratio": g.mean() / w.mean() if w.mean() > 0 else float("nan"),
+            "gain": g.mean() - z.mean(), "spread": max(g.std(), z.std()), "others": others}
+
+
+def _target_lines(rows, measure, what):
+    t = _targets(rows, measure)
+    if t is None:
+        return []
+    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: GBRL / "
+            f"with-reward = {t['ratio']:.2f} (target >= 0.90); GBRL - zero-shot = {t['gain']:+.2f} "
+            f"against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
+    out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds)" for name, (diff, n) in t["others"].items()]
     return ["".join(out)]
+
+
+MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success))
+
+
+def _headline_lines(results):
+    """The issue's three targets, one line per pair, budget and measure of success."""
+    out = ["### headline: the targets, per pair and budget", "",
+           ("| pair_budget | success | seeds | zero-shot | GBRL | with reward | GBRL / with reward "
+            "(target >= 0.90) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, K-means, "
+            "DBSCAN (target > 0) | targets met |"), "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for tag, rows in results.items():
+        for what, measure in MEASURES:
+            t = _targets(rows, measure)
+            if t is None:
+                continue
+            met = [t["ratio"] >= 0.9, t["gain"] > t["spread"]]
+            if all(name in t["others"] for name in ABLATIONS):
+                worst = min(t["others"][name][0] for name in ABLATIONS)
+                ablations = f"{worst:+.2f}"
+                met.append(worst > 0)
+            else:
+                ablations = "n/a"
+            out.append(f"| {tag} | {what} | {t['seeds']} | " + " | ".join(f"{m:.2f}" for m in t["means"])
+                       + f" | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | {ablations} | "
+                       f"{sum(met)} of {len(met)} |")
+    out.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
+               f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
+               f"{LATE:.0%} of the row's 10-episode evaluations; spread: the larger sd of GBRL and "
+               "zero-shot; the ablations over the seeds each shares with GBRL\n")
+    return out
 
 
 DIAGNOSTICS = (  # (row, key, what the probe saw)
