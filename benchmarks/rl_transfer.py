@@ -471,9 +471,9 @@ def late_success(result):
 
 def report(results, figures):
     """Markdown tables from the stored results, and one learning-curve figure per pair."""
-    results = load_results(results)
-    lines = _headline_lines(results)
-    for pair, rows in results.items():
+    by_pair = load_results(results)
+    lines = _headline_lines(by_pair)
+    for pair, rows in by_pair.items():
         lines += [f"### {pair}", "",
                   ("| row | success (mean ± sd) | return (mean ± sd) | late-training success | seeds | "
                    "complex-scenario steps | CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|---:|"]
@@ -500,6 +500,7 @@ def report(results, figures):
 
 
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
+RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
 
 
 def _targets(rows, measure):
@@ -535,7 +536,7 @@ def _target_lines(rows, measure, what):
     if t is None:
         return []
     out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: GBRL / "
-            f"with-reward = {t['ratio']:.2f} (target >= 0.90); GBRL - zero-shot = {t['gain']:+.2f} "
+            f"with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); GBRL - zero-shot = {t['gain']:+.2f} "
             f"against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
     out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds)" for name, (diff, n) in t["others"].items()]
     return ["".join(out)]
@@ -544,18 +545,18 @@ def _target_lines(rows, measure, what):
 MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success))
 
 
-def _headline_lines(results):
+def _headline_lines(by_pair):
     """The issue's three targets, one line per pair, budget and measure of success."""
     out = ["### headline: the targets, per pair and budget", "",
            ("| pair_budget | success | seeds | zero-shot | GBRL | with reward | GBRL / with reward "
-            "(target >= 0.90) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, K-means, "
+            f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, K-means, "
             "DBSCAN (target > 0) | targets met |"), "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for tag, rows in results.items():
+    for tag, rows in by_pair.items():
         for what, measure in MEASURES:
             t = _targets(rows, measure)
             if t is None:
                 continue
-            met = [t["ratio"] >= 0.9, t["gain"] > t["spread"]]
+            met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
             if all(name in t["others"] for name in ABLATIONS):
                 worst = min(t["others"][name][0] for name in ABLATIONS)
                 ablations = f"{worst:+.2f}"
