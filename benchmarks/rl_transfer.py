@@ -109,12 +109,13 @@ SCOPES = ("ball", "cluster", "global")
 
 
 # -- one result ---------------------------------------------------------------------------------
-def _curve(run_dir, env_id):
-    """(step, success, return) of each evaluation in ``env_id`` that the run logged, one per step
-    (a run whose simple and complex scenarios are the same logs each twice)."""
+def _curve(run_dir, env_id, stage=None):
+    """(step, success, return) of each evaluation in ``env_id`` that the run logged (in ``stage``
+    alone when given: each stage counts its steps from 0), one per step."""
     with open(Path(run_dir) / "log.csv", newline="") as fh:
         points = {int(r["step"]): [int(r["step"]), float(r["success"]), float(r["return"])]
-                  for r in csv.DictReader(fh) if r["event"] == "eval" and r["env"] == env_id}
+                  for r in csv.DictReader(fh) if r["event"] == "eval" and r["env"] == env_id
+                  and stage in (None, r["stage"])}
     return list(points.values())
 
 

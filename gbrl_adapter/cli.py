@@ -39,6 +39,8 @@ HELP = {
     "batch_size": "minibatch size of agent and VAE updates",
     "buffer_size": "capacity of the replay buffer D",
     "exploration_noise": "std of the Gaussian action noise (DDPG, TD3)",
+    "preact_penalty": "DDPG, TD3: weight of the penalty on the actor's squared pre-tanh outputs, "
+                      "against saturation (HER); 0 is plain DPG",
     "rollout_steps": "PPO rollout length",
     "representation": "what the balls segment: vae (the latent z, the paper) or observation (s itself, "
                       "an ablation without the VAE)",
@@ -143,7 +145,7 @@ def _trainer(args, need_stage1=False):
 
 def _evaluate_both(trainer, episodes, label):
     rows = []
-    for env_id in (trainer.simple_id, trainer.complex_id):
+    for env_id in trainer.env_ids():
         result = evaluate(trainer.agent, env_id, episodes, 20_000 + trainer.config.seed)
         rows.append({"policy": label, "env": env_id, **result})
     return rows

@@ -32,6 +32,7 @@ class Config:
     batch_size: int = 128
     buffer_size: int = 100_000
     exploration_noise: float = 0.1
+    preact_penalty: float = 0.0   # DDPG, TD3: weight of mean(u^2) on the actor's pre-tanh u
     rollout_steps: int = 1024
     # representation (Table 4, Sec. C.3); "observation": no VAE, the balls segment s (an ablation)
     representation: str = "vae"
@@ -80,4 +81,5 @@ class Config:
             kwargs["rollout_steps"] = self.rollout_steps
         else:
             kwargs["exploration_noise"] = self.exploration_noise
+            kwargs["preact_penalty"] = self.preact_penalty
         return kwargs

@@ -157,6 +157,10 @@ class Trainer:
         self._obs = None
 
     # -- pieces ---------------------------------------------------------------------------
+    def env_ids(self):
+        """The simple and the complex scenario's ids, once each (a positive control uses one)."""
+        return tuple(dict.fromkeys((self.simple_id, self.complex_id)))
+
     def _new_approximator(self):
         c = self.config
         return ValueApproximator(self.encoder, segmenter=c.segmenter, n_neighbors=c.n_neighbors,
@@ -215,7 +219,7 @@ class Trainer:
 
     def _evaluate_now(self):
         c = self.config
-        for env_id in (self.simple_id, self.complex_id):
+        for env_id in self.env_ids():
             result = evaluate(self.agent, env_id, c.eval_episodes, 10_000 + c.seed)
             self.log.write(stage=self.stage, step=self.step, event="eval", env=env_id, **result)
 

@@ -4,6 +4,8 @@ import numpy as np
 import torch
 from torch import nn
 
+SATURATED = 0.99   # |a| above this counts as a saturated action: tanh'(u) < 0.02 there
+
 
 def mlp(in_dim, hidden, out_dim, out_activation=None):
     """Linear-ReLU layers of widths ``hidden``, then a linear output (Table 3)."""
@@ -25,6 +27,7 @@ class Agent:
     """The interface every backbone offers to the training loops.
 
     ``act(obs, explore)`` gives one action in [-1, 1]^d (or an int for a discrete space);
+    ``saturated_fraction(obs)`` how much of the greedy policy sits where its gradient vanishes;
     ``value(obs, actions)`` the critic's Q(s, a) (V(s) for PPO, which ignores ``actions``) for a
     batch; ``state_dict``/``load_state_dict`` cover networks, optimisers and the random generators, so
     that a loaded agent continues exactly as the saved one would have.

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .base import Agent, as_tensor, mlp
+from .base import SATURATED, Agent, as_tensor, mlp
 
 
 class DDPG(Agent):
@@ -15,12 +15,19 @@ class DDPG(Agent):
     ``update(batch, next_values=None)`` does one critic and one actor step (Eq. 3, Eq. 4). By
     default the target is y = r + gamma (1 - done) Q'(s', pi'(s')); GBRL's stage 2 passes
     ``next_values`` = Q_hat(s', pi'(s')) from the balls and r = r_hat, so no critic bootstraps.
+
+    ``preact_penalty`` adds ``preact_penalty * mean(u^2)`` to the actor's loss, u the actor's
+    pre-tanh output: HER's remedy against tanh saturation (Andrychowicz et al., 2017, App. A).
+    Without it the critic's gradient pushes u without bound, |a| reaches 1 on every state and
+    the actor's gradient vanishes, so no later fine-tuning can move it. 0 is plain DPG (Eq. 4).
     """
 
     def __init__(self, obs_dim, action_dim, *, hidden=(256, 128), actor_lr=1e-4, critic_lr=1e-3,
-                 gamma=0.99, tau=0.005, exploration_noise=0.1, seed=0, device="cpu"):
+                 gamma=0.99, tau=0.005, exploration_noise=0.1, preact_penalty=0.0, seed=0,
+                 device="cpu"):
         super().__init__(obs_dim, action_dim, False, seed, device)
         self.gamma, self.tau, self.exploration_noise = gamma, tau, exploration_noise
+        self.preact_penalty = float(preact_penalty)
         self.actor = mlp(obs_dim, hidden, action_dim, torch.nn.Tanh()).to(self.device)
         self.critic = self._make_critic(hidden)
         self.actor_target = copy.deepcopy(self.actor)
@@ -87,13 +94,26 @@ class DDPG(Agent):
         info = {"critic_loss": critic_loss.item()}
         self.updates += 1
         if self.actor_due():
-            actor_loss = -self.q_values(obs, self.actor(obs)).mean()
+            actor_loss = self.actor_loss(obs)
             self.actor_opt.zero_grad()
             actor_loss.backward()
             self.actor_opt.step()
             self.soft_update()
             info["actor_loss"] = actor_loss.item()
         return info
+
+    def actor_loss(self, obs):
+        """-Q(s, pi(s)) (Eq. 4), plus the pre-activation penalty when it is on."""
+        if self.preact_penalty == 0.0:
+            return -self.q_values(obs, self.actor(obs)).mean()
+        pre = self.actor[:-1](obs)
+        loss = -self.q_values(obs, self.actor[-1](pre)).mean()
+        return loss + self.preact_penalty * pre.pow(2).mean()
+
+    @torch.no_grad()
+    def saturated_fraction(self, obs, threshold=SATURATED):
+        """The share of the greedy actions' components with |a| > ``threshold`` over ``obs``."""
+        return float((self.actor(as_tensor(obs, self.device)).abs() > threshold).float().mean())
 
     def actor_due(self):
         return True

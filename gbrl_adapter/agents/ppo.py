@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .base import Agent, as_tensor, mlp
+from .base import SATURATED, Agent, as_tensor, mlp
 
 
 class PPO(Agent):
@@ -79,6 +79,15 @@ class PPO(Agent):
         if self.discrete:
             return out.argmax(1, keepdim=True).float().cpu().numpy()
         return out.cpu().numpy()
+
+    @torch.no_grad()
+    def saturated_fraction(self, obs, threshold=SATURATED):
+        """Over ``obs``: the share of the tanh mean's components with |mean| > ``threshold``
+        (Box), or of states whose greedy action has probability > ``threshold`` (Discrete)."""
+        out = self.actor(as_tensor(obs, self.device))
+        if self.discrete:
+            return float((torch.softmax(out, 1).max(1).values > threshold).float().mean())
+        return float((out.abs() > threshold).float().mean())
 
     @torch.no_grad()
     def value(self, obs, actions=None):
