@@ -76,12 +76,20 @@ from gbrl_adapter.training import CHECKPOINT
 from granular_ball.regression import similarity_weights
 
 HERE = Path(__file__).resolve().parent
-PAIRS = {  # name: (Config settings, default steps per stage); budgets scaled to 2 CPU cores
-    "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, 20_000),
-    "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, 30_000),
-    "pointmaze-ddpg": ({"scenario": "pointmaze", "algo": "ddpg"}, 30_000),
-    "doorkey-ppo": ({"scenario": "doorkey", "algo": "ppo"}, 100_000),
+CONTROL_ENV = "GridMaze-Large-v0"
+PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budgets scaled to 2 CPU cores
+    "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, (20_000, 20_000)),
+    "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, (30_000, 30_000)),
+    "pointmaze-ddpg": ({"scenario": "pointmaze", "algo": "ddpg"}, (30_000, 30_000)),
+    "doorkey-ppo": ({"scenario": "doorkey", "algo": "ppo"}, (100_000, 100_000)),
+    # positive controls: one scenario in both stages, stage 1 stopped where the reward still
+    # improves the policy, so that GBRL's balls come from the very scenario they label
+    "control-td3": ({"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "algo": "td3"},
+                    (10_000, 20_000)),
+    "control-ppo": ({"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "algo": "ppo"},
+                    (30_000, 30_000)),
 }
+CONTROLS = ("control-td3", "control-ppo")
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
@@ -317,6 +325,12 @@ def stage1_dir(stage1_cache, seed, vae_row=None):
     return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
 
 
+def _saturated(trainer):
+    """The share of saturated greedy actions (``Agent.saturated_fraction``) on the states of
+    stage 1's D*: the same states before and after a row's stage 2."""
+    return trainer.agent.saturated_fraction(trainer.dstar.arrays()["obs"][:trainer.stage1_size])
+
+
 class OtherStage1(RuntimeError):
     """A seed's cached stage 1 is not the run that its stored zero-shot result came from."""
 
@@ -362,17 +376,20 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             result["diagnostics_simple"] = diagnose(before, EVAL_SEED + 1, before.simple_id)
         if row == "zero-shot":
             trainer = Trainer.load(checkpoint, overrides=budget)
+            result["saturated_stage1"] = _saturated(trainer)
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1, trainer.complex_id)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
+            result["saturated_stage1"] = _saturated(trainer)
             clock = _Clock()
             trainer.finetune()
             result.update(clock.read())
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
+    result["saturated"] = _saturated(trainer)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
     if row in PROBES:
         for key, env_id, probe_steps in _probes(trainer, row):
@@ -477,18 +494,29 @@ def report(results, figures):
     for pair, rows in by_pair.items():
         lines += [f"### {pair}", "",
                   ("| row | success (mean ± sd) | return (mean ± sd) | late-training success | seeds | "
-                   "complex-scenario steps | CPU s per seed (median) |"), "|---|---:|---:|---:|---:|---:|---:|"]
+                   "complex-scenario steps | CPU s per seed (median) | saturated after stage 1 | "
+                   "saturated at the end | seeds whose evaluations moved |"),
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        last = {r["seed"]: r["curve"][-1][1:] for r in rows.get("zero-shot", []) if r["curve"]}
         for name in ROWS:
             if name not in rows:
                 continue
             rs = rows[name]
+            moved = [r for r in rs if r["seed"] in last]
+            moved = ("" if name in ("zero-shot", "scratch") or not moved else
+                     f"{sum(any(p[1:] != last[r['seed']] for p in r['curve']) for r in moved)} of {len(moved)}")
             lines.append(f"| {ROWS[name][0]} | {_ms([r['complex']['success'] for r in rs])} | "
                          f"{_ms([r['complex']['return'] for r in rs])} | "
                          f"{_ms([late_success(r) for r in rs])} | {len(rs)} | "
-                         f"{rs[0]['complex_steps']} | {np.median([r['cpu_s'] for r in rs]):.0f} |")
+                         f"{rs[0]['complex_steps']} | {np.median([r['cpu_s'] for r in rs]):.0f} | "
+                         f"{_ms([r.get('saturated_stage1', np.nan) for r in rs])} | "
+                         f"{_ms([r.get('saturated', np.nan) for r in rs])} | {moved} |")
         lines.append(f"\nsuccess and return: the final evaluation, {EPISODES} greedy episodes; late-training "
                      f"success: the mean of the 10-episode evaluations over the last {LATE:.0%} of the "
-                     "row's training (zero-shot: of stage 1, scratch: of its whole run)")
+                     "row's training (zero-shot: of stage 1, scratch: of its whole run); saturated: the "
+                     "share of greedy action components with |a| > 0.99 (PPO Discrete: of states whose "
+                     "greedy action has p > 0.99) on stage 1's D* states; moved: the seeds whose "
+                     "stage 2 evaluations are not all equal to stage 1's last one (a frozen policy)")
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
@@ -529,14 +557,23 @@ def _targets(rows, measure):
                 others[name] = (g2.mean() - other.mean(), n2)
     return {"seeds": n, "means": (z.mean(), g.mean(), w.mean()),
             "ratio": g.mean() / w.mean() if w.mean() > 0 else float("nan"),
-            "gain": g.mean() - z.mean(), "spread": max(g.std(), z.std()), "others": others}
+            "gain": g.mean() - z.mean(), "spread": max(g.std(), z.std()), "others": others,
+            "headroom": w.mean() - z.mean(), "headroom_spread": max(w.std(), z.std())}
+
+
+def has_headroom(t):
+    """The headroom rule: a pair and budget tests the claim only where fine-tuning with the true
+    reward beats zero-shot by more than the seed spread (the larger sd of the two rows)."""
+    return bool(t["headroom"] > t["headroom_spread"])
 
 
 def _target_lines(rows, measure, what):
     t = _targets(rows, measure)
     if t is None:
         return []
-    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: GBRL / "
+    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: with reward - "
+            f"zero-shot = {t['headroom']:+.2f} against a seed spread of {t['headroom_spread']:.2f} "
+            f"({'headroom' if has_headroom(t) else 'no headroom: not a test of the claim'}); GBRL / "
             f"with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); GBRL - zero-shot = {t['gain']:+.2f} "
             f"against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
     out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds)" for name, (diff, n) in t["others"].items()]
@@ -547,15 +584,26 @@ MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late
 
 
 def _headline_lines(by_pair):
-    """The issue's three targets, one line per pair, budget and measure of success."""
-    out = ["### headline: the targets, per pair and budget", "",
-           ("| pair_budget | success | seeds | zero-shot | GBRL | with reward | GBRL / with reward "
-            f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, K-means, "
-            "DBSCAN (target > 0) | targets met |"), "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    """The positive controls' checks, then the issue's three targets, one line per pair, budget
+    and measure of success, each pair marked with or without headroom."""
+    out = ["### headline: the positive controls (one scenario in both stages)", "",
+           ("| pair_budget | success | seeds | stage 1 | GBRL | with reward | with reward - stage 1 "
+            "(headroom > spread) | GBRL - stage 1 (target >= 0) | GBRL / with reward |"),
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    tests = ["", "### headline: the targets, per pair and budget", "",
+             ("| pair_budget | success | seeds | headroom | zero-shot | GBRL | with reward | GBRL / with reward "
+              f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, "
+              "K-means, DBSCAN (target > 0) | targets met |"), "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for tag, rows in by_pair.items():
         for what, measure in MEASURES:
             t = _targets(rows, measure)
             if t is None:
+                continue
+            means = " | ".join(f"{m:.2f}" for m in t["means"])
+            headroom = f"{t['headroom']:+.2f} (spread {t['headroom_spread']:.2f})"
+            if tag.split("_")[0] in CONTROLS:
+                out.append(f"| {tag} | {what} | {t['seeds']} | {means} | {headroom} | {t['gain']:+.2f} | "
+                           f"{t['ratio']:.2f} |")
                 continue
             met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
             if all(name in t["others"] for name in ABLATIONS):
@@ -564,14 +612,15 @@ def _headline_lines(by_pair):
                 met.append(worst > 0)
             else:
                 ablations = "n/a"
-            out.append(f"| {tag} | {what} | {t['seeds']} | " + " | ".join(f"{m:.2f}" for m in t["means"])
-                       + f" | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | {ablations} | "
-                       f"{sum(met)} of {len(met)} |")
-    out.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
-               f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
-               f"{LATE:.0%} of the row's 10-episode evaluations; spread: the larger sd of GBRL and "
-               "zero-shot; the ablations over the seeds each shares with GBRL\n")
-    return out
+            tests.append(f"| {tag} | {what} | {t['seeds']} | {'yes' if has_headroom(t) else 'no'}: {headroom} | "
+                         f"{means} | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | "
+                         f"{ablations} | {sum(met)} of {len(met)} |")
+    tests.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
+                 f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
+                 f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
+                 "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
+                 "larger sd of GBRL and zero-shot; the ablations over the seeds each shares with GBRL\n")
+    return (out if len(out) > 4 else []) + tests
 
 
 DIAGNOSTICS = (  # (row, key, what the probe saw)
@@ -706,7 +755,7 @@ def main():
             figures = Path(tmp)
         for pair in [] if args.report else args.pairs:
             default = PAIRS[pair][1]
-            steps = (args.pretrain_steps or default, args.finetune_steps or default)
+            steps = (args.pretrain_steps or default[0], args.finetune_steps or default[1])
             tag = f"{pair}_{steps[0] // 1000}k+{steps[1] // 1000}k"
             stage1_cache = args.cache / f"{pair}_{steps[0] // 1000}k"
             for row in args.rows:

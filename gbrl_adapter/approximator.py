@@ -112,15 +112,18 @@ class ValueApproximator:
     """Holds D*'s latent codes with their reward and value; answers (r_hat, Q_hat) for new pairs.
 
     ``encoder`` is a ``LatentEncoder`` (or an ``ObservationEncoder``); ``values`` are the
-    critic's Q(s, a) (V(s) for PPO).
+    critic's Q(s, a) (V(s) for PPO). ``min_capacity``, ``capacity_mode``, ``merge`` and
+    ``split_iterations`` build the balls (``GranularBallRegressor``; segmenter "gb" only).
     """
 
     def __init__(self, encoder, *, segmenter="gb", n_neighbors=5, scope="ball", min_capacity=10,
-                 segmenter_params=None, seed=0):
+                 capacity_mode="reject", merge="extent", split_iterations=3, segmenter_params=None,
+                 seed=0):
         if segmenter not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {segmenter!r}; known: {SEGMENTERS}")
         self.encoder, self.segmenter, self.n_neighbors = encoder, segmenter, n_neighbors
         self.scope, self.min_capacity = scope, min_capacity
+        self.capacity_mode, self.merge, self.split_iterations = capacity_mode, merge, split_iterations
         self.segmenter_params, self.seed = dict(segmenter_params or {}), seed
         self.regressor = None
 
@@ -129,8 +132,10 @@ class ValueApproximator:
         Z = self.encoder.encode(obs, actions)
         y = np.column_stack([rewards, values]).astype(np.float64)
         if self.segmenter == "gb":
-            self.regressor = GranularBallRegressor(n_neighbors=self.n_neighbors, scope=self.scope,
-                                                   min_capacity=self.min_capacity)
+            self.regressor = GranularBallRegressor(
+                n_neighbors=self.n_neighbors, scope=self.scope, min_capacity=self.min_capacity,
+                capacity_mode=self.capacity_mode, merge=self.merge,
+                split_iterations=self.split_iterations)
         else:
             self.regressor = SegmentRegressor(self.segmenter, self.n_neighbors, self.seed,
                                               **self.segmenter_params)

@@ -11,11 +11,14 @@ import json
 import sys
 from pathlib import Path
 
+from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
+
 from .agents import AGENTS
 from .approximator import REPRESENTATIONS, SEGMENTERS
 from .config import Config
 from .scenarios import SCENARIOS
 from .training import CHECKPOINT, Trainer, evaluate, read_checkpoint
+from .vae import VAE_REDUCTIONS
 
 DEFAULTS = Config()
 HELP = {
@@ -52,20 +55,29 @@ HELP = {
     "vanilla_vae": "drop the dynamics head and L_dy (Table 2's vanilla VAE)",
     "conditional_decoder": "decode from z and s (Eq. 5, HyAR) rather than from z alone",
     "scale_delta": "fit the dynamics head to delta / std(delta) over D* (unit-free L_dy)",
+    "vae_reduction": "Eq. 6-9's reduction over dimensions: mean (HyAR's, whose KL weight the paper "
+                     "takes), sum (squared norms, as printed), or mean-kl-sum (the KL summed)",
     "vae_every": "stage 1: VAE update every this many steps",
     "vae_steps": "minibatch steps per VAE update",
     "segmenter": "segmentation of z: gb (the paper), or kmeans / dbscan (Table 12)",
     "min_capacity": "eta, the granular balls' minimum capacity (Table 6)",
+    "ball_capacity_mode": "the balls' capacity rule: reject (a split leaving a child under "
+                          "min_capacity is refused) or freeze (see GranularBallClustering)",
+    "ball_merge": "the balls' merge rule: extent, paper (Eq. 14) or density",
+    "ball_split_iterations": "2-means refinements of each split (0: the paper's one assignment)",
     "n_neighbors": "k of Eq. 15 (Table 6)",
     "scope": "where neighbours are sought: ball (Eq. 16), cluster, or global (plain kNN)",
     "rebuild_every": "stage 2: retrain the VAE and rebuild the balls every this many steps",
     "value_timing": "label a transition when it is used (update) or when collected (collect)",
+    "stage2_anchor": "stage 2 (reward-free): weight of a trust region to the stage 1 policy, "
+                     "(pi - pi_1)^2 against Q / mean|Q| for DDPG/TD3, KL(pi_1 || pi) for PPO; 0: the paper",
     "refresh_values": "rebuild the balls on all of D* with the critic's current values, instead of "
                       "stage 1's samples and values",
 }
 CHOICES = {"scenario": sorted(SCENARIOS), "algo": sorted(AGENTS), "segmenter": list(SEGMENTERS),
            "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"],
-           "representation": list(REPRESENTATIONS)}
+           "representation": list(REPRESENTATIONS), "vae_reduction": sorted(VAE_REDUCTIONS),
+           "ball_capacity_mode": sorted(CAPACITY_MODES), "ball_merge": list(MERGE_RULES)}
 
 
 def _add_config_options(parser):

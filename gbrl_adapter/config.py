@@ -4,6 +4,10 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
+from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
+
+from .vae import VAE_REDUCTIONS
+
 
 @dataclass
 class Config:
@@ -44,20 +48,31 @@ class Config:
     vanilla_vae: bool = False
     conditional_decoder: bool = False  # True: Eq. 5's p(s_hat, a_hat | z, s), as HyAR; False: from z alone
     scale_delta: bool = True      # L_dy on delta / std(delta): beta then weighs it unit-free
+    vae_reduction: str = "mean"   # Eq. 6-9 over dimensions: mean (HyAR), sum (as printed), mean-kl-sum
     vae_every: int = 1_000
     vae_steps: int = 200
     # granular balls and value approximation (Table 6, Eq. 15-16)
     segmenter: str = "gb"
     min_capacity: int = 10
+    ball_capacity_mode: str = "reject"   # the regressor's balls (GranularBallRegressor), segmenter gb
+    ball_merge: str = "extent"
+    ball_split_iterations: int = 3
     n_neighbors: int = 5
     scope: str = "ball"
     rebuild_every: int = 5_000
     value_timing: str = "collect"
     refresh_values: bool = False
+    # stage 2's trust region to the stage 1 policy (a departure from the paper; 0: Eq. 4 as is):
+    # DDPG/TD3 weigh mean((pi - pi_1)^2) against Q / mean|Q| (TD3+BC), PPO KL(pi_1 || pi)
+    stage2_anchor: float = 0.0
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.hidden = tuple(self.hidden)
+        for name, allowed in (("vae_reduction", VAE_REDUCTIONS), ("ball_capacity_mode", CAPACITY_MODES),
+                              ("ball_merge", MERGE_RULES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {sorted(allowed)}")
 
     def to_json(self):
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)

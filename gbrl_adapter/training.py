@@ -137,6 +137,7 @@ class Trainer:
                                          hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
                                          lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
                                          scale_delta=config.scale_delta,
+                                         reduction=config.vae_reduction,
                                          conditional=config.conditional_decoder,
                                          batch_size=config.batch_size, seed=config.seed,
                                          device=config.device)
@@ -165,6 +166,8 @@ class Trainer:
         c = self.config
         return ValueApproximator(self.encoder, segmenter=c.segmenter, n_neighbors=c.n_neighbors,
                                  scope=c.scope, min_capacity=c.min_capacity,
+                                 capacity_mode=c.ball_capacity_mode, merge=c.ball_merge,
+                                 split_iterations=c.ball_split_iterations,
                                  segmenter_params=c.segmenter_params, seed=c.seed)
 
     def vae_actions(self, actions):
@@ -274,6 +277,8 @@ class Trainer:
             return
         steps = self.config.finetune_steps
         loop = self._on_policy if self.agent.on_policy else self._off_policy
+        if self.step == 0 and not self.config.finetune_reward:
+            self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
         with self._saved_on_interrupt():
             if self.config.finetune_reward:
                 loop(make_env(self.complex_id), self.complex_id, steps, stage2=False, warmup=False)
@@ -490,10 +495,11 @@ class Trainer:
 # that one stage 1 can be fine-tuned several ways).
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
-               "value_timing", "refresh_values"}
-SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity"}
+               "value_timing", "refresh_values", "stage2_anchor"}
+SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
+                     "ball_capacity_mode", "ball_merge", "ball_split_iterations"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",
-            "vanilla_vae", "conditional_decoder", "scale_delta", "vae_every",
+            "vanilla_vae", "conditional_decoder", "scale_delta", "vae_reduction", "vae_every",
             "vae_steps"}   # what only the representation (the VAE) reads
 
 

@@ -21,6 +21,12 @@ from torch import nn
 from .agents.base import as_tensor
 
 LOG_STD_RANGE = (-4.0, 15.0)
+# How Eq. 6-9 reduce over dimensions: (squared errors, KL terms). "mean": HyAR's reference code,
+# whose KL weight 0.5 the paper takes; "sum": Eq. 6 and 8 as printed, squared norms and the
+# KL summed over dimensions; "mean-kl-sum": mean squares with the KL summed over z's dimensions,
+# which weighs the KL d_1 times (5x at Table 4's d_1 = 5) what "mean" does.
+VAE_REDUCTIONS = {"mean": (torch.mean, torch.mean), "sum": (torch.sum, torch.sum),
+                  "mean-kl-sum": (torch.mean, torch.sum)}
 
 
 class InfluenceVAE(nn.Module):
@@ -53,21 +59,28 @@ class InfluenceVAE(nn.Module):
         delta = self.delta_head(h) if self.dynamics else None
         return self.action_out(h), self.state_out(h), delta
 
-    def loss(self, obs, actions, next_obs, kl_weight=0.5, beta=5.0, generator=None, delta_scale=None):
-        """Eq. 9: L_VAE (Eq. 6, KL weighted by ``kl_weight``) + beta L_dy (Eq. 8), as mean squares.
+    def loss(self, obs, actions, next_obs, kl_weight=0.5, beta=5.0, generator=None, delta_scale=None,
+             reduction="mean"):
+        """Eq. 9: L_VAE (Eq. 6, KL weighted by ``kl_weight``) + beta L_dy (Eq. 8).
 
-        With ``delta_scale`` the head predicts delta / delta_scale (per dimension)."""
+        ``reduction`` (``VAE_REDUCTIONS``) says how each term's squares and the KL's terms are
+        reduced over their dimensions (always averaged over the batch). With ``delta_scale``
+        the head predicts delta / delta_scale (per dimension)."""
         mean, log_std = self.encode(obs, actions)
         std = log_std.exp()
         noise = torch.randn(mean.shape, generator=generator, device=mean.device)
         a_hat, s_hat, delta_hat = self.decode(mean + std * noise, obs)
-        kl = -0.5 * (1.0 + 2.0 * log_std - mean.pow(2) - std.pow(2)).sum(1).mean()
-        parts = {"recon_state": F.mse_loss(s_hat, obs), "recon_action": F.mse_loss(a_hat, actions),
-                 "kl": kl}
+        over_dims, kl_over_dims = VAE_REDUCTIONS[reduction]
+
+        def squares(pred, target):
+            return over_dims((pred - target).pow(2), dim=1).mean()
+
+        kl = kl_over_dims(-0.5 * (1.0 + 2.0 * log_std - mean.pow(2) - std.pow(2)), dim=1).mean()
+        parts = {"recon_state": squares(s_hat, obs), "recon_action": squares(a_hat, actions), "kl": kl}
         total = parts["recon_state"] + parts["recon_action"] + kl_weight * kl
         if self.dynamics:
             delta = next_obs - obs
-            parts["dynamics"] = F.mse_loss(delta_hat, delta if delta_scale is None else delta / delta_scale)
+            parts["dynamics"] = squares(delta_hat, delta if delta_scale is None else delta / delta_scale)
             total = total + beta * parts["dynamics"]
         parts["total"] = total
         return parts
@@ -78,14 +91,17 @@ class LatentEncoder:
 
     def __init__(self, obs_dim, action_dim, *, latent_dim=5, hidden=256, dynamics=True,
                  conditional=False, lr=1e-4,
-                 kl_weight=0.5, beta=5.0, scale_delta=True, batch_size=128, seed=0, device="cpu"):
+                 kl_weight=0.5, beta=5.0, scale_delta=True, reduction="mean", batch_size=128, seed=0,
+                 device="cpu"):
+        if reduction not in VAE_REDUCTIONS:
+            raise ValueError(f"unknown VAE reduction {reduction!r}; known: {sorted(VAE_REDUCTIONS)}")
         self.device = torch.device(device)
         torch.manual_seed(seed)
         self.model = InfluenceVAE(obs_dim, action_dim, latent_dim, hidden, dynamics,
                                   conditional).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=lr)
         self.kl_weight, self.beta, self.batch_size = kl_weight, beta, batch_size
-        self.scale_delta = scale_delta
+        self.scale_delta, self.reduction = scale_delta, reduction
         self.delta_scale = None
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.rng = np.random.default_rng(seed)
@@ -102,7 +118,7 @@ class LatentEncoder:
             obs, actions = as_tensor(data["obs"][idx], self.device), as_tensor(data["actions"][idx], self.device)
             next_obs = as_tensor(data["next_obs"][idx], self.device)
             parts = self.model.loss(obs, actions, next_obs, self.kl_weight, self.beta, self.generator,
-                                    self.delta_scale)
+                                    self.delta_scale, self.reduction)
             self.optimizer.zero_grad()
             parts["total"].backward()
             self.optimizer.step()

@@ -90,3 +90,101 @@ def test_ppo_returns_bootstrap_on_value_hat_alone():
     _, ret = agent.advantages(step, (value_hat[0][-1:], value_hat[1][-1:]))
     assert ret[0] == pytest.approx(step["rewards"][0] + 0.99 * (1 - step["terminated"][0]) * value_hat[1][-1], abs=1e-5)
 
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_preact_penalty_keeps_the_actor_off_saturation(algo):
+    """A critic whose Q rises without bound in a drives plain DPG's tanh into saturation; the
+    pre-activation penalty stops it inside (-0.99, 0.99) while still following the gradient."""
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-1, 1, size=(256, 7)).astype(np.float32)
+    fractions, means = {}, {}
+    for penalty in (0.0, 0.1):
+        agent = AGENTS[algo](7, 2, hidden=(32, 32), actor_lr=1e-2, preact_penalty=penalty, seed=0)
+        agent.q_values = lambda o, a: 3.0 * a.sum(1)        # dQ/da = 3 everywhere
+        agent.updates = 0
+        for _ in range(300):
+            loss = agent.actor_loss(torch.as_tensor(obs))
+            agent.actor_opt.zero_grad()
+            loss.backward()
+            agent.actor_opt.step()
+        fractions[penalty] = agent.saturated_fraction(obs)
+        means[penalty] = float(np.mean([agent.act(o) for o in obs]))
+    assert fractions[0.0] > 0.99 and fractions[0.1] == 0.0, fractions
+    assert means[0.1] > 0.5, means       # still pushed the way Q rises
+
+
+def test_saturated_fraction_of_ppo_heads():
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-1, 1, size=(64, 7)).astype(np.float32)
+    for discrete in (False, True):
+        agent = AGENTS["ppo"](7, 3, discrete=discrete, hidden=(16,), seed=0)
+        assert agent.saturated_fraction(obs) == 0.0           # a fresh policy is nowhere near
+        with torch.no_grad():
+            agent.actor[-1 if discrete else -2].bias[0] = 50.0   # one logit, or one mean's component
+        assert agent.saturated_fraction(obs) == pytest.approx(1.0 if discrete else 1 / 3)
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_anchor_holds_the_actor_near_the_anchored_policy(algo):
+    """TD3+BC's form: against a critic that pulls every action to +1, a weight of 10 keeps the
+    actor near the policy it was anchored at; without an anchor it follows Q."""
+    rng = np.random.default_rng(0)
+    obs = torch.as_tensor(rng.uniform(-1, 1, size=(256, 7)).astype(np.float32))
+    drift = {}
+    for weight in (0.0, 10.0):
+        agent = AGENTS[algo](7, 2, hidden=(32, 32), actor_lr=1e-2, seed=0)
+        start = agent.actor(obs).detach()
+        agent.set_anchor(weight)
+        agent.q_values = lambda o, a: 3.0 * a.sum(1)
+        for _ in range(200):
+            loss = agent.actor_loss(obs)
+            agent.actor_opt.zero_grad()
+            loss.backward()
+            agent.actor_opt.step()
+        drift[weight] = float((agent.actor(obs).detach() - start).abs().mean())
+    assert drift[0.0] > 0.5 and drift[10.0] < drift[0.0] / 4, drift
+
+
+@pytest.mark.parametrize("algo", sorted(AGENTS))
+def test_the_anchor_is_saved_and_loaded(algo, tmp_path):
+    rng = np.random.default_rng(0)
+    agent = AGENTS[algo](7, 2, hidden=(32, 32), seed=0)
+    batch = _batch(agent, rng)
+    agent.update(*batch)
+    agent.set_anchor(0.5)
+    agent.update(*batch)                        # the actor moves away from its anchor
+    torch.save(agent.state_dict(), tmp_path / "agent.pt")
+    other = AGENTS[algo](7, 2, hidden=(32, 32), seed=99)
+    other.load_state_dict(torch.load(tmp_path / "agent.pt", weights_only=False))
+    assert other.anchor_weight == 0.5
+    obs = torch.as_tensor(batch[0]["obs"])
+    assert torch.equal(agent.anchor(obs), other.anchor(obs))
+    assert not torch.equal(agent.anchor(obs), agent.actor(obs))
+    agent.update(*batch)
+    other.update(*batch)
+    assert torch.equal(agent.actor(obs), other.actor(obs))
+    agent.set_anchor(0.0)
+    assert agent.anchor is None
+
+
+def test_ppo_anchor_is_a_kl_penalty_to_the_anchored_policy():
+    """Advantages that favour one action everywhere move PPO's policy; a KL anchor of weight 50
+    keeps its greedy probabilities near the anchored ones."""
+    rng = np.random.default_rng(0)
+    n = 256
+    obs = rng.uniform(-1, 1, (n, 7)).astype(np.float32)
+    actions = rng.integers(0, 3, size=(n, 1)).astype(np.float32)
+    rollout = {"obs": obs, "actions": actions, "next_obs": obs, "log_probs": np.full(n, np.log(1 / 3), np.float32),
+               "rewards": (actions[:, 0] == 0).astype(np.float32), "terminated": np.ones(n, np.float32),
+               "episode_end": np.ones(n, np.float32)}
+    moved = {}
+    for weight in (0.0, 50.0):
+        agent = AGENTS["ppo"](7, 3, discrete=True, hidden=(32,), actor_lr=3e-3, seed=0)
+        start = torch.softmax(agent.actor(torch.as_tensor(obs)), 1).detach()
+        agent.set_anchor(weight)
+        for _ in range(5):
+            agent.update(rollout)
+        after = torch.softmax(agent.actor(torch.as_tensor(obs)), 1).detach()
+        moved[weight] = float((after - start).abs().sum(1).mean())
+    assert moved[0.0] > 3 * moved[50.0], moved

@@ -34,6 +34,17 @@ def test_run_on_a_tiny_budget_writes_its_run_directory(tmp_path, capsys):
     assert main(["run", "--run-dir", str(run_dir), "--resume", *TINY]) == 0   # already done
 
 
+def test_run_in_one_scenario_prints_each_row_once(tmp_path, capsys):
+    """A positive control (the same id for both scenarios): one stage 1 row, one stage 2 row."""
+    run_dir = tmp_path / "run"
+    same = ["--simple-env", "GridMaze-Small-v0", "--complex-env", "GridMaze-Small-v0"]
+    assert main(["run", "--run-dir", str(run_dir), *same, *TINY]) == 0
+    table = capsys.readouterr().out.split("\n\nrun directory")[0].splitlines()
+    assert len(table) == 3 and all("GridMaze-Small-v0" in line for line in table[1:]), table
+    rows = json.loads((run_dir / "results.json").read_text())
+    assert [r["policy"] for r in rows] == ["stage 1 (simple-trained)", "stage 2 (GBRL, no reward)"]
+
+
 def test_pretrain_then_finetune(tmp_path, capsys):
     run_dir = str(tmp_path / "run")
     assert main(["finetune", "--run-dir", run_dir, *TINY]) == 2

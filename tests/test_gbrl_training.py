@@ -158,6 +158,11 @@ def test_a_fresh_stage2_may_change_the_segmentation(stage1):
     r_base, _ = base.label(data["obs"][:40], data["actions"][:40])
     r_knn, _ = knn.label(data["obs"][:40], data["actions"][:40])
     assert not np.array_equal(r_base, r_knn)
+    frozen = Trainer.load(stage1, overrides={"ball_capacity_mode": "freeze", "ball_merge": "density",
+                                             "ball_split_iterations": 0})
+    regressor = frozen.approximator.regressor
+    assert (regressor.capacity_mode, regressor.merge, regressor.split_iterations) == ("freeze", "density", 0)
+    assert frozen.approximator.n_segments != base.approximator.n_segments
     started = Trainer.load(stage1, overrides={"finetune_steps": 50})
     started.finetune()
     started.save(stage1.parent / "started.pt")
@@ -240,6 +245,13 @@ def test_bad_setups_fail_before_training(config, message, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize("name, value", [("vae_reduction", "median"), ("ball_merge", "union"),
+                                         ("ball_capacity_mode", "clip")])
+def test_config_refuses_unknown_choices_naming_the_allowed(name, value):
+    with pytest.raises(ValueError, match=rf"{name}='{value}' is not one of \["):
+        tiny(**{name: value})
+
+
 def test_ppo_runs_both_stages_on_a_discrete_space():
     trainer = Trainer(tiny(algo="ppo", simple_env="CartPole-v1", complex_env="CartPole-v1",
                            rollout_steps=200))
@@ -259,3 +271,16 @@ def test_the_balls_keep_torch_on_its_configured_threads():
             "GranularBallRegressor().fit(X, X[:, 0]).predict(X); print(torch.get_num_threads())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split()[-1] == "1"
+
+
+@pytest.mark.parametrize("reward, anchored", [(False, True), (True, False)])
+def test_stage2_anchors_the_policy_only_without_reward(stage1, reward, anchored):
+    """stage2_anchor is GBRL's trust region to pi_1; the with-reward baseline stays plain."""
+    trainer = Trainer.load(stage1, overrides={"finetune_steps": 50, "stage2_anchor": 0.4,
+                                              "finetune_reward": reward})
+    obs = torch.as_tensor(trainer.dstar.arrays()["obs"][:32])
+    before = trainer.agent.actor(obs).detach()
+    trainer.finetune()
+    assert (trainer.agent.anchor is not None) == anchored
+    if anchored:
+        assert torch.equal(trainer.agent.anchor(obs), before)

@@ -62,3 +62,35 @@ def test_same_seed_same_weights_and_state_round_trip():
     a.train(data, 5)
     c.train(data, 5)
     np.testing.assert_array_equal(a.encode(data["obs"], data["actions"]), c.encode(data["obs"], data["actions"]))
+
+
+@pytest.mark.parametrize("reduction", ["mean", "sum", "mean-kl-sum"])
+def test_loss_reductions_against_numpy(reduction):
+    """Each term of Eq. 9 as a NumPy reference computes it from the same forward pass."""
+    data = linear_system(32, 3)
+    enc = LatentEncoder(3, 2, latent_dim=4, hidden=16, seed=0, reduction=reduction)
+    obs, actions, next_obs = (torch.as_tensor(data[k]) for k in ("obs", "actions", "next_obs"))
+    parts = enc.model.loss(obs, actions, next_obs, 0.5, 5.0, torch.Generator().manual_seed(1),
+                           None, reduction)
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        mean, log_std = enc.model.encode(obs, actions)
+        noise = torch.randn(mean.shape, generator=gen)
+        a_hat, s_hat, d_hat = (t.numpy().astype(np.float64) for t in
+                               enc.model.decode(mean + log_std.exp() * noise, obs))
+    mean, log_std = mean.numpy().astype(np.float64), log_std.numpy().astype(np.float64)
+    square_dims = np.mean if reduction != "sum" else np.sum
+    kl_dims = np.mean if reduction == "mean" else np.sum
+    expect = {"recon_state": square_dims((s_hat - data["obs"]) ** 2, axis=1).mean(),
+              "recon_action": square_dims((a_hat - data["actions"]) ** 2, axis=1).mean(),
+              "dynamics": square_dims((d_hat - (data["next_obs"] - data["obs"])) ** 2, axis=1).mean(),
+              "kl": kl_dims(-0.5 * (1 + 2 * log_std - mean ** 2 - np.exp(2 * log_std)), axis=1).mean()}
+    for name, value in expect.items():
+        np.testing.assert_allclose(parts[name].item(), value, rtol=1e-4, err_msg=name)
+    total = expect["recon_state"] + expect["recon_action"] + 0.5 * expect["kl"] + 5.0 * expect["dynamics"]
+    np.testing.assert_allclose(parts["total"].item(), total, rtol=1e-4)
+
+
+def test_unknown_reduction_is_refused():
+    with pytest.raises(ValueError, match="unknown VAE reduction 'max'"):
+        LatentEncoder(3, 2, reduction="max")

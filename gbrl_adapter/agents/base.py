@@ -1,5 +1,7 @@
 """What the agents share: small MLPs, torch seeding, and save/load of their state."""
 
+import copy
+
 import numpy as np
 import torch
 from torch import nn
@@ -29,8 +31,10 @@ class Agent:
     ``act(obs, explore)`` gives one action in [-1, 1]^d (or an int for a discrete space);
     ``saturated_fraction(obs)`` how much of the greedy policy sits where its gradient vanishes;
     ``value(obs, actions)`` the critic's Q(s, a) (V(s) for PPO, which ignores ``actions``) for a
-    batch; ``state_dict``/``load_state_dict`` cover networks, optimisers and the random generators, so
-    that a loaded agent continues exactly as the saved one would have.
+    batch; ``set_anchor(weight)`` holds the policy near the current one from then on (stage 2's
+    trust region to the stage 1 policy; each backbone says how in its actor loss);
+    ``state_dict``/``load_state_dict`` cover networks, optimisers, the anchor and the random
+    generators, so that a loaded agent continues exactly as the saved one would have.
     """
 
     on_policy = False
@@ -41,14 +45,24 @@ class Agent:
         torch.manual_seed(seed)                     # the initial weights
         self.rng = np.random.default_rng(seed)      # minibatches and Gaussian action noise
         self.generator = torch.Generator(device=self.device).manual_seed(seed)  # noise in torch
+        self.anchor, self.anchor_weight = None, 0.0
 
     def modules(self):
         """Name -> nn.Module or optimiser, everything ``state_dict`` saves."""
         raise NotImplementedError
 
+    def set_anchor(self, weight):
+        """From now on, a penalty of ``weight`` on departing from the policy as it is now (a
+        frozen copy of the actor); weight 0 removes it."""
+        self.anchor_weight = float(weight)
+        self.anchor = copy.deepcopy(self.actor).requires_grad_(False) if weight > 0 else None
+
     def state_dict(self):
+        anchor = None if self.anchor is None else {"weight": self.anchor_weight,
+                                                   "actor": self.anchor.state_dict()}
         return {"modules": {name: m.state_dict() for name, m in self.modules().items()},
-                "rng": self.rng.bit_generator.state, "generator": self.generator.get_state()}
+                "rng": self.rng.bit_generator.state, "generator": self.generator.get_state(),
+                "anchor": anchor}
 
     def load_state_dict(self, state):
         modules = self.modules()
@@ -58,3 +72,7 @@ class Agent:
             module.load_state_dict(state["modules"][name])
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
+        anchor = state.get("anchor")
+        self.set_anchor(0.0 if anchor is None else anchor["weight"])
+        if anchor is not None:
+            self.anchor.load_state_dict(anchor["actor"])

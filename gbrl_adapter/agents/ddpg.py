@@ -103,12 +103,21 @@ class DDPG(Agent):
         return info
 
     def actor_loss(self, obs):
-        """-Q(s, pi(s)) (Eq. 4), plus the pre-activation penalty when it is on."""
-        if self.preact_penalty == 0.0:
-            return -self.q_values(obs, self.actor(obs)).mean()
+        """-Q(s, pi(s)) (Eq. 4). With an anchor, TD3+BC's form (Fujimoto & Gu, 2021) with the
+        anchor's action for the data's: -Q / mean|Q| + weight * mean((pi(s) - pi_anchor(s))^2),
+        so that the weight is free of Q's units (TD3+BC's alpha = 2.5 is a weight of 0.4).
+        Plus the pre-activation penalty when it is on."""
         pre = self.actor[:-1](obs)
-        loss = -self.q_values(obs, self.actor[-1](pre)).mean()
-        return loss + self.preact_penalty * pre.pow(2).mean()
+        action = self.actor[-1](pre)
+        q = self.q_values(obs, action)
+        if self.anchor is None:
+            loss = -q.mean()
+        else:
+            loss = (-q.mean() / q.abs().mean().detach().clamp_min(1e-8)
+                    + self.anchor_weight * F.mse_loss(action, self.anchor(obs)))
+        if self.preact_penalty != 0.0:
+            loss = loss + self.preact_penalty * pre.pow(2).mean()
+        return loss
 
     @torch.no_grad()
     def saturated_fraction(self, obs, threshold=SATURATED):

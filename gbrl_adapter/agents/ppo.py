@@ -31,6 +31,7 @@ class PPO(Agent):
         self.actor = mlp(obs_dim, hidden, action_dim, out).to(self.device)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std), device=self.device))
         self.critic = mlp(obs_dim, hidden, 1).to(self.device)
+        self.anchor_log_std = None
         actor_params = list(self.actor.parameters()) + ([] if discrete else [self.log_std])
         self.actor_opt = torch.optim.Adam(actor_params, lr=actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
@@ -39,11 +40,31 @@ class PPO(Agent):
         return {"actor": self.actor, "critic": self.critic, "actor_opt": self.actor_opt,
                 "critic_opt": self.critic_opt, "log_std": _ParameterModule(self.log_std)}
 
-    def _distribution(self, obs):
-        out = self.actor(obs)
+    def _distribution(self, obs, actor=None, log_std=None):
+        """The policy at ``obs``: this actor's, or that of ``actor`` and ``log_std`` (the anchor)."""
+        out = (self.actor if actor is None else actor)(obs)
         if self.discrete:
             return torch.distributions.Categorical(logits=out)
-        return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
+        log_std = self.log_std if log_std is None else log_std
+        return torch.distributions.Normal(out, log_std.exp().expand_as(out))
+
+    def set_anchor(self, weight):
+        """A penalty of ``weight`` * KL(pi_anchor || pi) in the actor's loss from now on, the
+        anchor the policy as it is now (a trust region to it, as PPO's KL-penalty variant keeps
+        one to the last policy, Schulman et al., 2017, Sec. 4)."""
+        super().set_anchor(weight)
+        self.anchor_log_std = None if self.anchor is None else self.log_std.detach().clone()
+
+    def state_dict(self):
+        state = super().state_dict()
+        if self.anchor is not None:
+            state["anchor"]["log_std"] = self.anchor_log_std
+        return state
+
+    def load_state_dict(self, state):
+        super().load_state_dict(state)
+        if self.anchor is not None:
+            self.anchor_log_std = state["anchor"]["log_std"].clone()
 
     def _log_prob(self, dist, actions):
         if self.discrete:
@@ -135,6 +156,10 @@ class PPO(Agent):
                 clipped = ratio.clamp(1.0 - self.clip_range, 1.0 + self.clip_range)
                 actor_loss = -torch.min(ratio * a, clipped * a).mean()
                 actor_loss = actor_loss - self.entropy_coef * dist.entropy().mean()
+                if self.anchor is not None:
+                    anchor = self._distribution(obs[idx_t], self.anchor, self.anchor_log_std)
+                    kl = torch.distributions.kl_divergence(anchor, dist)
+                    actor_loss = actor_loss + self.anchor_weight * (kl if self.discrete else kl.sum(-1)).mean()
                 self.actor_opt.zero_grad()
                 actor_loss.backward()
                 self.actor_opt.step()
