@@ -82,6 +82,10 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, (30_000, 30_000)),
     "pointmaze-ddpg": ({"scenario": "pointmaze", "algo": "ddpg"}, (30_000, 30_000)),
     "doorkey-ppo": ({"scenario": "doorkey", "algo": "ppo"}, (100_000, 100_000)),
+    # pairs whose premise holds by construction: the simple layout holds the large one's dead
+    # ends and goals behind walls; DoorKey's stage 1 learns from the paper's shaped R1
+    "gridmaze-detour-td3": ({"scenario": "gridmaze-detour", "algo": "td3"}, (20_000, 20_000)),
+    "doorkey-r1-ppo": ({"scenario": "doorkey-r1", "algo": "ppo"}, (100_000, 100_000)),
     # positive controls: one scenario in both stages, stage 1 stopped where the reward still
     # improves the policy, so that GBRL's balls come from the very scenario they label
     "control-td3": ({"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "algo": "td3"},

@@ -1,4 +1,4 @@
-"""GridMaze: a tiny continuous maze in pure NumPy, small and large layouts with the same dynamics.
+"""GridMaze: a tiny continuous maze in pure NumPy, small, detour and large layouts with the same dynamics.
 
 A point moves in a grid of unit cells (``#`` wall, ``.`` free, ``S`` start, ``G`` goal). The
 action in [-1, 1]^2 moves it by at most ``max_step`` per axis; a move that would enter a wall
@@ -28,6 +28,17 @@ LAYOUTS = {
         "#...G#",
         "######",
     ),
+    # a simple layout with the large one's kinds of situations, smaller: a dead-end corridor
+    # (the east one), a goal behind walls (open to the south only) reached by a detour
+    "detour": (
+        "#######",
+        "#S....#",
+        "#.###.#",
+        "#.#G#.#",
+        "#.#.#.#",
+        "#...#.#",
+        "#######",
+    ),
     "large": (
         "#########",
         "#S..#...#",
@@ -40,7 +51,7 @@ LAYOUTS = {
         "#########",
     ),
 }
-MAX_EPISODE_STEPS = {"small": 50, "large": 150}
+MAX_EPISODE_STEPS = {"small": 50, "detour": 80, "large": 150}
 SENSOR_RANGE = 2.0
 STEP_COST = 0.01
 GOAL_BONUS = 1.0

@@ -4,6 +4,10 @@
 ``pointmaze`` PointMaze_Medium-v3 -> PointMaze_Large-v3 (gymnasium-robotics, D4RL maze2d's
               successor; sparse reward, the *Dense-v3 ids give the dense one).
 ``doorkey``   MiniGrid-DoorKey-5x5-v0 -> MiniGrid-DoorKey-8x8-v0 (minigrid, PPO only).
+``doorkey-r1`` the same with the paper's shaped reward R1 (App. D.1, ``ShapedR1``), whose
+              stage 1 learns values; stage 2 still sees no reward, the with-reward baseline R1.
+``gridmaze-detour`` GridMaze-Detour-v0 -> GridMaze-Large-v0: a simple layout that holds the
+              large one's dead ends and goals behind walls (GridMaze-Small holds neither).
 Any two gymnasium ids with matching spaces work as well. Observations reach the agents as flat
 float32 vectors; ``HiddenReward`` keeps the complex scenario's reward away from stage 2.
 """
@@ -16,14 +20,69 @@ SCENARIOS = {
     "gridmaze": ("GridMaze-Small-v0", "GridMaze-Large-v0"),
     "pointmaze": ("PointMaze_Medium-v3", "PointMaze_Large-v3"),
     "doorkey": ("MiniGrid-DoorKey-5x5-v0", "MiniGrid-DoorKey-8x8-v0"),
+    "doorkey-r1": ("GBRL-DoorKey-5x5-R1-v0", "GBRL-DoorKey-8x8-R1-v0"),
+    "gridmaze-detour": ("GridMaze-Detour-v0", "GridMaze-Large-v0"),
 }
+R1_TASKS = {"GBRL-DoorKey-5x5-R1-v0": "MiniGrid-DoorKey-5x5-v0",
+            "GBRL-DoorKey-8x8-R1-v0": "MiniGrid-DoorKey-8x8-v0"}
+WALL_PENALTY, CLOSER_BONUS = 0.1, 0.1
 _PLUGINS = {"PointMaze": "gymnasium_robotics", "MiniGrid": "minigrid"}
 
 
 def register_gridmaze():
-    for name, layout in (("GridMaze-Small-v0", "small"), ("GridMaze-Large-v0", "large")):
+    for name, layout in (("GridMaze-Small-v0", "small"), ("GridMaze-Detour-v0", "detour"),
+                         ("GridMaze-Large-v0", "large")):
         if name not in gym.registry:
             gym.register(name, entry_point="gbrl_adapter.gridmaze:GridMaze", kwargs={"layout": layout})
+
+
+def register_shaped():
+    for name, task in R1_TASKS.items():
+        if name not in gym.registry:
+            gym.register(name, entry_point="gbrl_adapter.scenarios:shaped_minigrid", kwargs={"task": task})
+
+
+def shaped_minigrid(task, **kwargs):
+    """``ShapedR1`` around the MiniGrid task ``task``."""
+    _import_plugin(task)
+    return ShapedR1(gym.make(task, **kwargs))
+
+
+class ShapedR1(gym.Wrapper):
+    """The paper's R1 on a MiniGrid task (App. D.1): R_goal + R_wall + R_step.
+
+    R_goal = 1 on reaching the goal; R_wall = -0.1 for a step forward into a wall; R_step = 0.1
+    for a step that brings the agent closer to the goal (Manhattan distance) than it has been in
+    the episode. The paper's "closer" leaves open closer than what: closer than the last step
+    would pay a loop of a step away and a step back, so the episode's best distance it is.
+    ``info["success"]`` says whether the goal was reached.
+    """
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        from minigrid.core.world_object import Goal
+
+        grid = self.env.unwrapped.grid
+        self._goal = next(np.array([i, j]) for i in range(grid.width) for j in range(grid.height)
+                          if isinstance(grid.get(i, j), Goal))
+        self._best = self._distance()
+        return obs, {**info, "success": False}
+
+    def _distance(self):
+        return int(np.abs(np.asarray(self.env.unwrapped.agent_pos) - self._goal).sum())
+
+    def step(self, action):
+        from minigrid.core.world_object import Wall
+
+        env = self.env.unwrapped
+        into_wall = action == env.actions.forward and isinstance(env.grid.get(*env.front_pos), Wall)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        success = bool(terminated and reward > 0)
+        distance = self._distance()
+        closer = distance < self._best
+        self._best = min(self._best, distance)
+        shaped = float(success) - WALL_PENALTY * into_wall + CLOSER_BONUS * closer
+        return obs, shaped, terminated, truncated, {**info, "success": success}
 
 
 class GoalVectorObservation(gym.ObservationWrapper):
@@ -66,6 +125,7 @@ def _import_plugin(env_id):
 def make_env(env_id, hide_reward=False):
     """``gym.make(env_id)`` with flat float32 observations; a clear ValueError for a bad id."""
     register_gridmaze()
+    register_shaped()
     _import_plugin(env_id)
     try:
         env = gym.make(env_id)

@@ -10,9 +10,34 @@ from gbrl_adapter.gridmaze import GOAL_BONUS, STEP_COST, GridMaze
 from gbrl_adapter.scenarios import make_env
 
 
-@pytest.mark.parametrize("layout", ["small", "large"])
+@pytest.mark.parametrize("layout", ["small", "detour", "large"])
 def test_passes_gymnasium_env_checker(layout):
     check_env(GridMaze(layout), skip_render_check=True)
+
+
+def _situations(layout):
+    """Free cells with one free neighbour (dead ends, the goal's own cell left out) and free
+    cells where each step towards the goal, on either axis, meets a wall (a detour is needed)."""
+    env = GridMaze(layout)
+    free, goal = ~env.walls, (int(env.goal[1]), int(env.goal[0]))
+    dead, blocked = 0, 0
+    for r, c in zip(*np.nonzero(free)):
+        if (r, c) == goal:
+            continue
+        dead += sum(free[r + dr, c + dc] for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0))) == 1
+        dr, dc = np.sign(goal[0] - r), np.sign(goal[1] - c)
+        blocked += not ((dr and free[r + dr, c]) or (dc and free[r, c + dc]))
+    return int(free.sum()), dead, blocked
+
+
+def test_detour_layout_has_the_large_ones_situations_in_fewer_cells():
+    """The premise of a transfer pair: the simple scenario holds the complex one's kinds of
+    situations (dead ends, goals behind walls), which the small layout does not."""
+    cells = {name: _situations(name) for name in ("small", "detour", "large")}
+    assert cells["detour"][0] < cells["large"][0]
+    for name in ("detour", "large"):
+        assert cells[name][1] >= 1 and cells[name][2] >= 2, cells
+    assert cells["small"][1:] == (0, 0), cells
 
 
 def test_layouts_share_spaces():

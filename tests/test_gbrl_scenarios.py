@@ -7,8 +7,10 @@ pytest.importorskip("torch")
 from gbrl_adapter import Config, Trainer  # noqa: E402
 from gbrl_adapter.scenarios import SCENARIOS, HiddenReward, check_pair, make_env  # noqa: E402
 
-PLUGIN = {"gridmaze": "gymnasium", "pointmaze": "gymnasium_robotics", "doorkey": "minigrid"}
-ALGO = {"gridmaze": "td3", "pointmaze": "td3", "doorkey": "ppo"}
+PLUGIN = {"gridmaze": "gymnasium", "gridmaze-detour": "gymnasium", "pointmaze": "gymnasium_robotics",
+          "doorkey": "minigrid", "doorkey-r1": "minigrid"}
+ALGO = {"gridmaze": "td3", "gridmaze-detour": "td3", "pointmaze": "td3", "doorkey": "ppo",
+        "doorkey-r1": "ppo"}
 
 
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
@@ -25,7 +27,27 @@ def test_pair_has_matching_flat_spaces_and_hides_the_complex_reward(scenario):
     assert rewards == [0.0] * 20
 
 
-@pytest.mark.parametrize("scenario", ["pointmaze", "doorkey"])
+def test_shaped_r1_pays_goal_wall_and_new_closest_steps():
+    """R1 (App. D.1) on MiniGrid's empty 5x5 room: start (1, 1) facing east, goal (3, 3)."""
+    pytest.importorskip("minigrid")
+    from gbrl_adapter.scenarios import shaped_minigrid
+
+    env = shaped_minigrid("MiniGrid-Empty-5x5-v0")
+    env.reset(seed=0)
+    forward, left, right = 2, 0, 1
+    plan = [(left, 0.0), (forward, -0.1),                # face north, bump the wall: R_wall
+            (right, 0.0), (forward, 0.1),                # east to (2, 1): closer, R_step
+            (left, 0.0), (left, 0.0), (forward, 0.0),    # back west to (1, 1): farther, nothing
+            (right, 0.0), (right, 0.0), (forward, 0.0),  # (2, 1) again: not closer than before
+            (forward, 0.1), (right, 0.0), (forward, 0.1)]
+    for action, expected in plan:
+        _, reward, terminated, _, info = env.step(action)
+        assert reward == pytest.approx(expected) and not terminated and not info["success"]
+    _, reward, terminated, _, info = env.step(forward)   # onto the goal: R_goal + R_step
+    assert reward == pytest.approx(1.1) and terminated and info["success"]
+
+
+@pytest.mark.parametrize("scenario", ["pointmaze", "doorkey", "doorkey-r1"])
 def test_both_stages_run_on_a_tiny_budget(scenario):
     pytest.importorskip(PLUGIN[scenario])
     config = Config(scenario=scenario, algo=ALGO[scenario], hidden=(32, 32), vae_hidden=32,
