@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
-from rl_transfer import EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _write
+from rl_transfer import EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _write, policy_change
 
 from gbrl_adapter import Config, Trainer, evaluate
 
@@ -32,48 +32,58 @@ STEPS = (10_000, 20_000)
 PENALTIES = (0.0, 0.01, 0.1)
 
 
-def run_one(algo, penalty, seed, steps, run_dir):
+def run_one(algo, penalty, limit, seed, steps, run_dir):
     pre, fine = steps
     config = Config(simple_env=ENV, complex_env=ENV, algo=algo, seed=seed, pretrain_steps=pre,
-                    finetune_steps=fine, finetune_reward=True, preact_penalty=penalty)
+                    finetune_steps=fine, finetune_reward=True, preact_penalty=penalty,
+                    preact_limit=limit)
     trainer = Trainer(config, run_dir=run_dir)
     clock = _Clock()
     trainer.pretrain()
     states = trainer.dstar.arrays()["obs"][:trainer.stage1_size]
-    result = {"algo": algo, "preact_penalty": penalty, "seed": seed, "steps": list(steps),
+    result = {"algo": algo, "preact_penalty": penalty, "preact_limit": limit, "seed": seed,
+              "steps": list(steps),
               "saturated_stage1": trainer.agent.saturated_fraction(states),
               "stage1": evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED),
               "stage1_curve": _curve(run_dir, ENV, "pretrain")}
+    before = trainer.agent.greedy_actions(states)
     trainer.finetune()
+    result["policy_change"] = policy_change(trainer, before)
     result["curve"] = _curve(run_dir, ENV, "finetune")
     result["saturated_stage2"] = trainer.agent.saturated_fraction(states)
     result["stage2"] = evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED)
-    last = result["stage1_curve"][-1][1:]
-    result["moved"] = any(point[1:] != last for point in result["curve"])
     result.update(clock.read())
     result["provenance"] = _provenance()
     return result
+
+
+def moved(result):
+    """Whether any stage 2 evaluation's success differs from stage 1's last one."""
+    return any(point[1] != result["stage1_curve"][-1][1] for point in result["curve"])
 
 
 def report(results):
     rows = {}
     for path in sorted(Path(results).glob("*.json")):
         r = json.loads(path.read_text())
-        rows.setdefault((r["algo"], r["preact_penalty"]), []).append(r)
+        rows.setdefault((r["algo"], r["preact_penalty"], r["preact_limit"]), []).append(r)
     lines = [f"{ENV} in both stages, stage 2 with the true reward; means ± sd over the seeds. "
              "Saturated: the share of greedy action components with |a| > 0.99 on stage 1's D* "
              "states; moved: the seeds whose stage 2 evaluations (every 5k steps, 10 episodes) "
-             f"are not all equal to stage 1's last one; success: {EPISODES} greedy episodes.", "",
-             "| algo | preact_penalty | seeds | saturated after stage 1 | after stage 2 | moved | "
-             "success after stage 1 | after stage 2 | CPU s per seed |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "do not all repeat the success of stage 1's last one; policy change: the mean |a_2 - a_1| "
+             f"of the greedy actions on those states; success: {EPISODES} greedy episodes.", "",
+             "| algo | preact_penalty | preact_limit | seeds | saturated after stage 1 | after stage 2 | moved | "
+             "policy change | success after stage 1 | after stage 2 | CPU s per seed |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
     def ms(values):
-        return f"{np.mean(values):.2f} ± {np.std(values):.2f}"
+        values = np.asarray(values, float)
+        return "n/a" if np.isnan(values).any() else f"{values.mean():.2f} ± {values.std():.2f}"
 
-    for (algo, penalty), rs in sorted(rows.items()):
-        lines.append(f"| {algo} | {penalty:g} | {len(rs)} | {ms([r['saturated_stage1'] for r in rs])} | "
-                     f"{ms([r['saturated_stage2'] for r in rs])} | {sum(r['moved'] for r in rs)} of {len(rs)} | "
+    for (algo, penalty, limit), rs in sorted(rows.items()):
+        lines.append(f"| {algo} | {penalty:g} | {limit:g} | {len(rs)} | {ms([r['saturated_stage1'] for r in rs])} | "
+                     f"{ms([r['saturated_stage2'] for r in rs])} | {sum(map(moved, rs))} of {len(rs)} | "
+                     f"{ms([r.get('policy_change', np.nan) for r in rs])} | "
                      f"{ms([r['stage1']['success'] for r in rs])} | {ms([r['stage2']['success'] for r in rs])} | "
                      f"{np.median([r['cpu_s'] for r in rs]):.0f} |")
     return "\n".join(lines)
@@ -84,6 +94,7 @@ def main():
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", choices=["ddpg", "td3"], default=["td3", "ddpg"])
     parser.add_argument("--penalties", nargs="+", type=float, default=list(PENALTIES))
+    parser.add_argument("--limit", type=float, default=0.0, help="preact_limit of every run")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--results", type=Path, default=HERE / "results" / "actor_saturation")
@@ -98,13 +109,13 @@ def main():
         for algo in [] if args.report else args.algos:
             for penalty in args.penalties:
                 for seed in range(args.first_seed, args.seeds):
-                    path = args.results / f"{algo}_p{penalty:g}_seed{seed}.json"
+                    path = args.results / f"{algo}_p{penalty:g}_l{args.limit:g}_seed{seed}.json"
                     if path.exists():
                         continue
-                    result = run_one(algo, penalty, seed, steps, Path(tmp) / path.stem)
+                    result = run_one(algo, penalty, args.limit, seed, steps, Path(tmp) / path.stem)
                     _write(path, result)
-                    print(f"{algo} penalty {penalty:g} seed {seed}: saturated {result['saturated_stage1']:.2f}"
-                          f" -> {result['saturated_stage2']:.2f}, moved {result['moved']}", flush=True)
+                    print(f"{algo} penalty {penalty:g} limit {args.limit:g} seed {seed}: saturated {result['saturated_stage1']:.2f}"
+                          f" -> {result['saturated_stage2']:.2f}, moved {moved(result)}", flush=True)
         text = report(args.results)
         print(text)
         if not args.quick:

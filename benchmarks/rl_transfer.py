@@ -329,10 +329,22 @@ def stage1_dir(stage1_cache, seed, vae_row=None):
     return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
 
 
+def policy_change(trainer, before):
+    """How far the greedy policy moved from ``before`` (its actions on the same states):
+    the mean |a - a_before| per component, or for a Discrete space the share of states whose
+    greedy action changed."""
+    after = trainer.agent.greedy_actions(_stage1_states(trainer))
+    return float(np.mean(after != before) if trainer.discrete else np.abs(after - before).mean())
+
+
+def _stage1_states(trainer):
+    return trainer.dstar.arrays()["obs"][:trainer.stage1_size]
+
+
 def _saturated(trainer):
     """The share of saturated greedy actions (``Agent.saturated_fraction``) on the states of
     stage 1's D*: the same states before and after a row's stage 2."""
-    return trainer.agent.saturated_fraction(trainer.dstar.arrays()["obs"][:trainer.stage1_size])
+    return trainer.agent.saturated_fraction(_stage1_states(trainer))
 
 
 class OtherStage1(RuntimeError):
@@ -388,9 +400,11 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
             result["saturated_stage1"] = _saturated(trainer)
+            before = trainer.agent.greedy_actions(_stage1_states(trainer))
             clock = _Clock()
             trainer.finetune()
             result.update(clock.read())
+            result["policy_change"] = policy_change(trainer, before)
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
     result["saturated"] = _saturated(trainer)
@@ -499,28 +513,31 @@ def report(results, figures):
         lines += [f"### {pair}", "",
                   ("| row | success (mean ± sd) | return (mean ± sd) | late-training success | seeds | "
                    "complex-scenario steps | CPU s per seed (median) | saturated after stage 1 | "
-                   "saturated at the end | seeds whose evaluations moved |"),
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        last = {r["seed"]: r["curve"][-1][1:] for r in rows.get("zero-shot", []) if r["curve"]}
+                   "saturated at the end | seeds whose evaluations moved | policy change |"),
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        last = {r["seed"]: r["curve"][-1][1] for r in rows.get("zero-shot", []) if r["curve"]}
         for name in ROWS:
             if name not in rows:
                 continue
             rs = rows[name]
             moved = [r for r in rs if r["seed"] in last]
             moved = ("" if name in ("zero-shot", "scratch") or not moved else
-                     f"{sum(any(p[1:] != last[r['seed']] for p in r['curve']) for r in moved)} of {len(moved)}")
+                     f"{sum(any(p[1] != last[r['seed']] for p in r['curve']) for r in moved)} of {len(moved)}")
             lines.append(f"| {ROWS[name][0]} | {_ms([r['complex']['success'] for r in rs])} | "
                          f"{_ms([r['complex']['return'] for r in rs])} | "
                          f"{_ms([late_success(r) for r in rs])} | {len(rs)} | "
                          f"{rs[0]['complex_steps']} | {np.median([r['cpu_s'] for r in rs]):.0f} | "
                          f"{_ms([r.get('saturated_stage1', np.nan) for r in rs])} | "
-                         f"{_ms([r.get('saturated', np.nan) for r in rs])} | {moved} |")
+                         f"{_ms([r.get('saturated', np.nan) for r in rs])} | {moved} | "
+                         f"{_ms([r.get('policy_change', np.nan) for r in rs])} |")
         lines.append(f"\nsuccess and return: the final evaluation, {EPISODES} greedy episodes; late-training "
                      f"success: the mean of the 10-episode evaluations over the last {LATE:.0%} of the "
                      "row's training (zero-shot: of stage 1, scratch: of its whole run); saturated: the "
                      "share of greedy action components with |a| > 0.99 (PPO Discrete: of states whose "
                      "greedy action has p > 0.99) on stage 1's D* states; moved: the seeds whose "
-                     "stage 2 evaluations are not all equal to stage 1's last one (a frozen policy)")
+                     "stage 2 evaluations' success is not always stage 1's last one (a frozen policy "
+                     "repeats it); policy change: the mean |a_2 - a_1| of the greedy actions on those "
+                     "states (Discrete: the share of states whose greedy action changed)")
         if "zero-shot" in rows:
             lines.append(f"\nstage 1 policy in the simple scenario: success "
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")

@@ -42,8 +42,9 @@ HELP = {
     "batch_size": "minibatch size of agent and VAE updates",
     "buffer_size": "capacity of the replay buffer D",
     "exploration_noise": "std of the Gaussian action noise (DDPG, TD3)",
-    "preact_penalty": "DDPG, TD3: weight of the penalty on the actor's squared pre-tanh outputs, "
-                      "against saturation (HER); 0 is plain DPG",
+    "preact_penalty": "DDPG, TD3: weight of the penalty on the actor's squared pre-tanh outputs "
+                      "beyond --preact-limit, against saturation (HER); 0 is plain DPG",
+    "preact_limit": "DDPG, TD3: |pre-tanh output| up to which the penalty is free (0: HER's)",
     "rollout_steps": "PPO rollout length",
     "representation": "what the balls segment: vae (the latent z, the paper) or observation (s itself, "
                       "an ablation without the VAE)",

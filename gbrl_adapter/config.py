@@ -36,7 +36,8 @@ class Config:
     batch_size: int = 128
     buffer_size: int = 100_000
     exploration_noise: float = 0.1
-    preact_penalty: float = 0.0   # DDPG, TD3: weight of mean(u^2) on the actor's pre-tanh u
+    preact_penalty: float = 0.0   # DDPG, TD3: weight of mean(max(|u| - limit, 0)^2), u pre-tanh
+    preact_limit: float = 0.0
     rollout_steps: int = 1024
     # representation (Table 4, Sec. C.3); "observation": no VAE, the balls segment s (an ablation)
     representation: str = "vae"
@@ -97,4 +98,5 @@ class Config:
         else:
             kwargs["exploration_noise"] = self.exploration_noise
             kwargs["preact_penalty"] = self.preact_penalty
+            kwargs["preact_limit"] = self.preact_limit
         return kwargs

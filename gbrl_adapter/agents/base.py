@@ -29,7 +29,7 @@ class Agent:
     """The interface every backbone offers to the training loops.
 
     ``act(obs, explore)`` gives one action in [-1, 1]^d (or an int for a discrete space);
-    ``saturated_fraction(obs)`` how much of the greedy policy sits where its gradient vanishes;
+    ``greedy_actions(obs)`` those actions for a batch; ``saturated_fraction(obs)`` how much of the greedy policy sits where its gradient vanishes;
     ``value(obs, actions)`` the critic's Q(s, a) (V(s) for PPO, which ignores ``actions``) for a
     batch; ``set_anchor(weight)`` holds the policy near the current one from then on (stage 2's
     trust region to the stage 1 policy; each backbone says how in its actor loss);

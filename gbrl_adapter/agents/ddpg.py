@@ -16,18 +16,20 @@ class DDPG(Agent):
     default the target is y = r + gamma (1 - done) Q'(s', pi'(s')); GBRL's stage 2 passes
     ``next_values`` = Q_hat(s', pi'(s')) from the balls and r = r_hat, so no critic bootstraps.
 
-    ``preact_penalty`` adds ``preact_penalty * mean(u^2)`` to the actor's loss, u the actor's
-    pre-tanh output: HER's remedy against tanh saturation (Andrychowicz et al., 2017, App. A).
-    Without it the critic's gradient pushes u without bound, |a| reaches 1 on every state and
-    the actor's gradient vanishes, so no later fine-tuning can move it. 0 is plain DPG (Eq. 4).
+    ``preact_penalty`` adds ``preact_penalty * mean(max(|u| - preact_limit, 0)^2)`` to the
+    actor's loss, u the actor's pre-tanh output: HER's remedy against tanh saturation
+    (Andrychowicz et al., 2017, App. A: the squared pre-activations, ``preact_limit`` 0), here
+    free inside |u| <= ``preact_limit`` so that it does not shrink the actions it does not
+    saturate. Without it the critic's gradient pushes u without bound, |a| reaches 1 and the
+    actor's gradient vanishes, so no later fine-tuning can move it. 0 is plain DPG (Eq. 4).
     """
 
     def __init__(self, obs_dim, action_dim, *, hidden=(256, 128), actor_lr=1e-4, critic_lr=1e-3,
-                 gamma=0.99, tau=0.005, exploration_noise=0.1, preact_penalty=0.0, seed=0,
-                 device="cpu"):
+                 gamma=0.99, tau=0.005, exploration_noise=0.1, preact_penalty=0.0, preact_limit=0.0,
+                 seed=0, device="cpu"):
         super().__init__(obs_dim, action_dim, False, seed, device)
         self.gamma, self.tau, self.exploration_noise = gamma, tau, exploration_noise
-        self.preact_penalty = float(preact_penalty)
+        self.preact_penalty, self.preact_limit = float(preact_penalty), float(preact_limit)
         self.actor = mlp(obs_dim, hidden, action_dim, torch.nn.Tanh()).to(self.device)
         self.critic = self._make_critic(hidden)
         self.actor_target = copy.deepcopy(self.actor)
@@ -57,6 +59,11 @@ class DDPG(Agent):
         if explore:
             action = action + self.rng.normal(0.0, self.exploration_noise, size=action.shape)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    @torch.no_grad()
+    def greedy_actions(self, obs):
+        """pi(s) for a batch, the actions ``act`` takes without exploring."""
+        return self.actor(as_tensor(obs, self.device)).cpu().numpy()
 
     @torch.no_grad()
     def target_actions(self, next_obs):
@@ -116,7 +123,7 @@ class DDPG(Agent):
             loss = (-q.mean() / q.abs().mean().detach().clamp_min(1e-8)
                     + self.anchor_weight * F.mse_loss(action, self.anchor(obs)))
         if self.preact_penalty != 0.0:
-            loss = loss + self.preact_penalty * pre.pow(2).mean()
+            loss = loss + self.preact_penalty * F.relu(pre.abs() - self.preact_limit).pow(2).mean()
         return loss
 
     @torch.no_grad()

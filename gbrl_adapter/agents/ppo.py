@@ -94,12 +94,16 @@ class PPO(Agent):
         return out.cpu().numpy().astype(np.float32)
 
     @torch.no_grad()
-    def target_actions(self, obs):
-        """The greedy action for a batch: pi(s') at which V_hat(s') is looked up."""
+    def greedy_actions(self, obs):
+        """The greedy action for a batch (an index column for a Discrete space)."""
         out = self.actor(as_tensor(obs, self.device))
         if self.discrete:
             return out.argmax(1, keepdim=True).float().cpu().numpy()
         return out.cpu().numpy()
+
+    def target_actions(self, obs):
+        """pi(s') at which V_hat(s') is looked up: the greedy action (PPO has no target actor)."""
+        return self.greedy_actions(obs)
 
     @torch.no_grad()
     def saturated_fraction(self, obs, threshold=SATURATED):
