@@ -19,6 +19,12 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     obs-balls   ablation without the VAE: the balls segment the observation s itself (the
                 diagnostics' "kNN over s" reference, with the balls), stage 1 by ``Trainer.with_vae``
 
+The positive controls (``CONTROLS``) run both stages in one scenario, so that the balls label
+the scenario their samples came from: "control" stops stage 1 while the reward still improves
+the policy quickly, "keep" after it has solved the scenario (stage 2 must then keep it). The
+report marks every other pair with or without headroom (``has_headroom``): it tests the claim
+only where fine-tuning with the true reward beats zero-shot by more than the seed spread.
+
 Each (pair, row, seed) result is written to benchmarks/results/<pair>_<budget>/<row>/seed<N>.json
 as soon as it finishes, with its config, wall and CPU time, learning curve, git commit and, for the
 zero-shot and gbrl rows, the diagnostics: the error of r_hat against the complex scenario's
@@ -76,7 +82,8 @@ from gbrl_adapter.training import CHECKPOINT
 from granular_ball.regression import similarity_weights
 
 HERE = Path(__file__).resolve().parent
-CONTROL_ENV = "GridMaze-Large-v0"
+CONTROL_ENV = "GridMaze-Small-v0"
+CONTROL = {"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "eval_every": 500}
 PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budgets scaled to 2 CPU cores
     "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, (20_000, 20_000)),
     "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, (30_000, 30_000)),
@@ -86,14 +93,14 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # ends and goals behind walls; DoorKey's stage 1 learns from the paper's shaped R1
     "gridmaze-detour-td3": ({"scenario": "gridmaze-detour", "algo": "td3"}, (20_000, 20_000)),
     "doorkey-r1-ppo": ({"scenario": "doorkey-r1", "algo": "ppo"}, (100_000, 100_000)),
-    # positive controls: one scenario in both stages, stage 1 stopped where the reward still
-    # improves the policy, so that GBRL's balls come from the very scenario they label
-    "control-td3": ({"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "algo": "td3"},
-                    (10_000, 20_000)),
-    "control-ppo": ({"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "algo": "ppo"},
-                    (30_000, 30_000)),
+    # positive controls: one scenario in both stages, so that GBRL's balls come from the very
+    # scenario they label. "control": stage 1 stopped while the reward still improves the
+    # policy quickly (TD3 learns from step 1000 and solves GridMaze-Small by about 2000);
+    # "keep": stage 1 has solved it, and stage 2 must keep it
+    "control-td3": ({**CONTROL, "algo": "td3"}, (1_250, 5_000)),
+    "keep-td3": ({**CONTROL, "algo": "td3"}, (5_000, 5_000)),
 }
-CONTROLS = ("control-td3", "control-ppo")
+CONTROLS = ("control-td3", "keep-td3")
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
@@ -534,7 +541,7 @@ def report(results, figures):
                      f"success: the mean of the 10-episode evaluations over the last {LATE:.0%} of the "
                      "row's training (zero-shot: of stage 1, scratch: of its whole run); saturated: the "
                      "share of greedy action components with |a| > 0.99 (PPO Discrete: of states whose "
-                     "greedy action has p > 0.99) on stage 1's D* states; moved: the seeds whose "
+                     "greedy action has p > 0.99) on stage 1's D* states (scratch: on its own D*); moved: the seeds whose "
                      "stage 2 evaluations' success is not always stage 1's last one (a frozen policy "
                      "repeats it); policy change: the mean |a_2 - a_1| of the greedy actions on those "
                      "states (Discrete: the share of states whose greedy action changed)")
@@ -777,8 +784,8 @@ def main():
         for pair in [] if args.report else args.pairs:
             default = PAIRS[pair][1]
             steps = (args.pretrain_steps or default[0], args.finetune_steps or default[1])
-            tag = f"{pair}_{steps[0] // 1000}k+{steps[1] // 1000}k"
-            stage1_cache = args.cache / f"{pair}_{steps[0] // 1000}k"
+            tag = f"{pair}_{steps[0] / 1000:g}k+{steps[1] / 1000:g}k"
+            stage1_cache = args.cache / f"{pair}_{steps[0] / 1000:g}k"
             for row in args.rows:
                 for seed in range(args.first_seed, args.seeds):
                     path = args.results / tag / row / f"seed{seed}.json"

@@ -36,8 +36,8 @@ class Config:
     batch_size: int = 128
     buffer_size: int = 100_000
     exploration_noise: float = 0.1
-    preact_penalty: float = 0.0   # DDPG, TD3: weight of mean(max(|u| - limit, 0)^2), u pre-tanh
-    preact_limit: float = 0.0
+    preact_penalty: float = 1.0   # DDPG, TD3: weight of mean(max(|u| - limit, 0)^2), u pre-tanh
+    preact_limit: float = 2.0     # (0 and 0: plain DPG; benchmarks/actor_saturation.py)
     rollout_steps: int = 1024
     # representation (Table 4, Sec. C.3); "observation": no VAE, the balls segment s (an ablation)
     representation: str = "vae"
@@ -74,9 +74,18 @@ class Config:
                               ("ball_merge", MERGE_RULES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not one of {sorted(allowed)}")
+        for name in ("preact_penalty", "preact_limit", "stage2_anchor"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
     def to_json(self):
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_checkpoint(cls, values):
+        """The config a checkpoint was made with: keys it predates take ``PREDATED``'s value,
+        the behaviour of the code that wrote it, not today's default."""
+        return cls.from_dict({**{k: v for k, v in PREDATED.items() if k not in values}, **values})
 
     @classmethod
     def from_dict(cls, values):
@@ -100,3 +109,10 @@ class Config:
             kwargs["preact_penalty"] = self.preact_penalty
             kwargs["preact_limit"] = self.preact_limit
         return kwargs
+
+
+# What a checkpoint that predates a setting ran with (plain DPG, no anchor, the KL summed over
+# z's dimensions); ``Config.from_checkpoint`` fills them in, so that an old stage 1 is resumed or
+# fine-tuned as it was made.
+PREDATED = {"preact_penalty": 0.0, "preact_limit": 0.0, "stage2_anchor": 0.0,
+            "vae_reduction": "mean-kl-sum"}

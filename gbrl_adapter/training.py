@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 from .agents import AGENTS
 from .approximator import REPRESENTATIONS, ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
-from .config import Config
+from .config import PREDATED, Config
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
 from .vae import LatentEncoder
 
@@ -432,18 +432,20 @@ class Trainer:
         checkpoint taken at the start of stage 2 rebuilds the balls on stage 1's D*: the
         ablations of Fig. 5 and Table 12 from one stage 1."""
         state = read_checkpoint(path)
-        values = dict(state["config"])
+        values = {**{k: v for k, v in PREDATED.items() if k not in state["config"]}, **state["config"]}
         fresh_stage2 = state["stage"] == "finetune" and state["step"] == 0
         resegment = False
         for key, value in (overrides or {}).items():
             value = tuple(value) if isinstance(value, list) else value
             if key in SEGMENTATION_KEYS and fresh_stage2:
                 resegment = resegment or values.get(key) != value
+            elif key in FRESH_STAGE2_KEYS and fresh_stage2:
+                pass
             elif key not in BUDGET_KEYS and values.get(key) != value:
                 raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
                                  f"not {value!r}; start a new run directory to change it")
             values[key] = value
-        trainer = cls(Config.from_dict(values), run_dir=run_dir, progress=progress)
+        trainer = cls(Config.from_checkpoint(values), run_dir=run_dir, progress=progress)
         trainer._restore(state, path)
         trainer.encoder.load_state_dict(state["encoder"])
         trainer.approximator.regressor = state["approximator"]
@@ -467,7 +469,7 @@ class Trainer:
         if not settings.keys() <= VAE_KEYS:
             raise ValueError(f"not VAE settings: {sorted(settings.keys() - VAE_KEYS)}; "
                              f"with_vae may change {sorted(VAE_KEYS)}")
-        trainer = cls(Config.from_dict({**state["config"], **settings}), run_dir=run_dir)
+        trainer = cls(Config.from_checkpoint({**state["config"], **settings}), run_dir=run_dir)
         trainer._restore(state, path)
         trainer.stage, n = "pretrain", state["stage1_size"]
         for step in range(trainer.config.vae_every, n + 1, trainer.config.vae_every):
@@ -495,7 +497,8 @@ class Trainer:
 # that one stage 1 can be fine-tuned several ways).
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
-               "value_timing", "refresh_values", "stage2_anchor"}
+               "value_timing", "refresh_values"}
+FRESH_STAGE2_KEYS = {"stage2_anchor"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

@@ -22,9 +22,10 @@ from .agents.base import as_tensor
 
 LOG_STD_RANGE = (-4.0, 15.0)
 # How Eq. 6-9 reduce over dimensions: (squared errors, KL terms). "mean": HyAR's reference code,
-# whose KL weight 0.5 the paper takes; "sum": Eq. 6 and 8 as printed, squared norms and the
-# KL summed over dimensions; "mean-kl-sum": mean squares with the KL summed over z's dimensions,
-# which weighs the KL d_1 times (5x at Table 4's d_1 = 5) what "mean" does.
+# whose KL weight 0.5 the paper takes; "sum": Eq. 6 as printed, squared norms and the KL summed
+# over dimensions, with L_dy (Eq. 8 prints an unsquared norm) squared as well, as Eq. 6's MSE;
+# "mean-kl-sum": mean squares with the KL summed over z's dimensions, which weighs the KL d_1
+# times (5x at Table 4's d_1 = 5) what "mean" does.
 VAE_REDUCTIONS = {"mean": (torch.mean, torch.mean), "sum": (torch.sum, torch.sum),
                   "mean-kl-sum": (torch.mean, torch.sum)}
 

@@ -284,3 +284,35 @@ def test_stage2_anchors_the_policy_only_without_reward(stage1, reward, anchored)
     assert (trainer.agent.anchor is not None) == anchored
     if anchored:
         assert torch.equal(trainer.agent.anchor(obs), before)
+
+
+def test_a_checkpoint_that_predates_a_setting_runs_as_it_was_made(stage1, tmp_path):
+    """Keys a checkpoint lacks take the behaviour of the code that wrote it (config.PREDATED),
+    not today's defaults: an old stage 1 is fine-tuned with plain DPG and its own VAE loss."""
+    from gbrl_adapter.config import PREDATED
+
+    state = torch.load(stage1, weights_only=False)
+    for key in PREDATED:
+        state["config"].pop(key)
+    torch.save(state, tmp_path / "old.pt")
+    old = Trainer.load(tmp_path / "old.pt")
+    assert all(getattr(old.config, key) == value for key, value in PREDATED.items())
+    assert old.encoder.__dict__.get("reduction", "mean-kl-sum") == "mean-kl-sum"
+    assert Trainer.load(stage1).config.vae_reduction == "mean"
+
+
+def test_the_anchor_weight_is_fixed_once_stage2_has_started(stage1, tmp_path):
+    started = Trainer.load(stage1, overrides={"finetune_steps": 60, "stage2_anchor": 0.4})
+    started.finetune()
+    started.stage, started.step = "finetune", 30        # as if saved mid-stage 2
+    started.save(tmp_path / "mid.pt")
+    resumed = Trainer.load(tmp_path / "mid.pt", overrides={"finetune_steps": 60})
+    assert resumed.agent.anchor_weight == 0.4
+    with pytest.raises(ValueError, match="made with stage2_anchor=0.4"):
+        Trainer.load(tmp_path / "mid.pt", overrides={"stage2_anchor": 1.0})
+
+
+@pytest.mark.parametrize("name", ["preact_penalty", "preact_limit", "stage2_anchor"])
+def test_negative_weights_are_refused(name):
+    with pytest.raises(ValueError, match=f"{name} must be >= 0"):
+        tiny(**{name: -0.1})

@@ -113,7 +113,8 @@ class DDPG(Agent):
         """-Q(s, pi(s)) (Eq. 4). With an anchor, TD3+BC's form (Fujimoto & Gu, 2021) with the
         anchor's action for the data's: -Q / mean|Q| + weight * mean((pi(s) - pi_anchor(s))^2),
         so that the weight is free of Q's units (TD3+BC's alpha = 2.5 is a weight of 0.4).
-        Plus the pre-activation penalty when it is on."""
+        Plus the pre-activation penalty when it is on (against Q in its units without an anchor,
+        against Q / mean|Q| with one)."""
         pre = self.actor[:-1](obs)
         action = self.actor[-1](pre)
         q = self.q_values(obs, action)

@@ -64,7 +64,7 @@ class PPO(Agent):
     def load_state_dict(self, state):
         super().load_state_dict(state)
         if self.anchor is not None:
-            self.anchor_log_std = state["anchor"]["log_std"].clone()
+            self.anchor_log_std = state["anchor"]["log_std"].to(self.device).clone()
 
     def _log_prob(self, dist, actions):
         if self.discrete:
