@@ -13,7 +13,8 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     scratch     the backbone trained in the complex scenario with reward, for both stages' steps
     knn, kmeans, dbscan, vanilla   ablations of GBRL: plain kNN without balls (scope "global"),
                 KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
-    gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
+    gbrl-anchor, gbrl-update, gbrl-refresh   design variants (a trust region to the stage 1
+                policy, stage2_anchor=0.4; value_timing="update"; refresh_values=True)
     gbrl-kl0.05, vanilla-kl0.05    VAE variants: KL weight 0.05 (the paper's 0.5), with and without
                 the dynamics head; their results add the diagnostics of their stage 1 balls
     obs-balls   ablation without the VAE: the balls segment the observation s itself (the
@@ -111,6 +112,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
                {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
     "dbscan": ("ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}),
     "vanilla": ("ablation: vanilla VAE (no dynamics head)", {}),
+    "gbrl-anchor": ("variant: stage2_anchor=0.4, a trust region to pi_1 (TD3+BC's alpha 2.5)",
+                    {"stage2_anchor": 0.4}),
     "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
