@@ -13,8 +13,9 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     scratch     the backbone trained in the complex scenario with reward, for both stages' steps
     knn, kmeans, dbscan, vanilla   ablations of GBRL: plain kNN without balls (scope "global"),
                 KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
-    gbrl-anchor, gbrl-update, gbrl-refresh   design variants (a trust region to the stage 1
-                policy, stage2_anchor=0.4; value_timing="update"; refresh_values=True)
+    gbrl-paper  GBRL without the trust region to the stage 1 policy (stage2_anchor=0): the
+                paper's stage 2, against which the default's departure is measured
+    gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
     gbrl-kl0.05, vanilla-kl0.05    VAE variants: KL weight 0.05 (the paper's 0.5), with and without
                 the dynamics head; their results add the diagnostics of their stage 1 balls
     obs-balls   ablation without the VAE: the balls segment the observation s itself (the
@@ -112,8 +113,7 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
                {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
     "dbscan": ("ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}),
     "vanilla": ("ablation: vanilla VAE (no dynamics head)", {}),
-    "gbrl-anchor": ("variant: stage2_anchor=0.4, a trust region to pi_1 (TD3+BC's alpha 2.5)",
-                    {"stage2_anchor": 0.4}),
+    "gbrl-paper": ("GBRL, the paper's stage 2 (stage2_anchor=0)", {"stage2_anchor": 0.0}),
     "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
@@ -123,7 +123,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
 VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05},
             "vanilla-kl0.05": {"vanilla_vae": True, "kl_weight": 0.05},
             "obs-balls": {"representation": "observation"}}   # row: Trainer.with_vae settings
-DEFAULT_ROWS = ("zero-shot", "gbrl", "reward", "scratch", "knn", "kmeans", "dbscan", "vanilla")
+DEFAULT_ROWS = ("zero-shot", "gbrl", "gbrl-paper", "reward", "scratch", "knn", "kmeans", "dbscan",
+                "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
 PROBE_STEPS = 3000
 LONG_PROBE_EPISODES = 30    # the long probes' episodes: enough to see rewards
@@ -146,8 +147,9 @@ def _r2(truth, pred):
     return float("nan") if var == 0.0 else float(1.0 - np.mean((truth - pred) ** 2) / var)
 
 
-def _probe(trainer, steps, seed, env_id):
-    """The trainer's exploring policy in ``env_id``, with its true rewards, the discounted
+def _probe(trainer, steps, seed, env_id, uniform=False):
+    """The trainer's exploring policy (uniform random actions when ``uniform``) in ``env_id``,
+    with its true rewards, the discounted
     Monte-Carlo return from each step to the end of its episode (unfinished episodes at the end
     are dropped), and whether that return is close to the value a critic estimates: true where
     the episode terminated, or where its time limit is at least ``exact_horizon`` steps away
@@ -157,8 +159,15 @@ def _probe(trainer, steps, seed, env_id):
     horizon = exact_horizon(gamma)
     rows, episode = [], []
     obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
     for _ in range(steps):
-        action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
+        if uniform:
+            action = np.asarray(env.action_space.sample(), np.float32).reshape(-1)
+            if not trainer.discrete:         # the agent's [-1, 1] scale, as D* stores actions
+                low, high = env.action_space.low, env.action_space.high
+                action = (2.0 * (action - low) / (high - low) - 1.0).astype(np.float32)
+        else:
+            action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
         next_obs, reward, terminated, truncated, _ = env.step(to_env_action(action, env))
         episode.append((obs, action, float(reward)))
         obs = next_obs
@@ -173,6 +182,17 @@ def _probe(trainer, steps, seed, env_id):
     obs, actions, rewards, returns, exact = zip(*rows)
     return (np.asarray(obs, np.float32), np.asarray(actions, np.float32),
             np.asarray(rewards, np.float64), np.asarray(returns, np.float64), np.asarray(exact))
+
+
+def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):
+    """r_hat against the true reward on uniform random actions in ``env_id`` (default: the
+    complex scenario): the actions a drifting actor may take, which D* holds only as far as
+    stage 1 explored. A positive bias means the balls pay actions more than the scenario does."""
+    obs, actions, rewards, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id, uniform=True)
+    r_hat, _ = trainer.label(obs, actions)
+    return {"transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
+            "r_hat_r2": _r2(rewards, r_hat), "r_hat_bias": float((r_hat - rewards).mean()),
+            "r_hat_mae": float(np.abs(r_hat - rewards).mean())}
 
 
 def exact_horizon(gamma):
@@ -406,6 +426,7 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1, trainer.complex_id)
+            result["unseen_actions"] = unseen_actions(trainer, EVAL_SEED + 2)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
@@ -553,7 +574,7 @@ def report(results, figures):
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
-        lines += _diagnostic_lines(rows) + _vae_lines(rows) + [""]
+        lines += _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows) + [""]
         _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
     return "\n".join(lines)
@@ -581,7 +602,7 @@ def _targets(rows, measure):
     if n == 0:
         return None
     others = {}
-    for name in (*ABLATIONS, *VAE_ROWS):
+    for name in (*ABLATIONS, *VAE_ROWS, "gbrl-paper"):
         if name in success:
             (g2, other), n2 = paired("gbrl", name)
             if n2:
@@ -700,6 +721,17 @@ def _diagnostic_lines(rows):
         out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | | |")
         out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} | |")
     return out
+
+
+def _unseen_lines(rows):
+    """Stage 1's balls on uniform random actions in the complex scenario (``unseen_actions``)."""
+    d = [r["unseen_actions"] for r in rows.get("zero-shot", []) if "unseen_actions" in r]
+    if not d:
+        return []
+    return ["", (f"stage 1's balls (ball scope) on uniform random actions in the complex scenario, "
+                 f"{len(d)} seeds, {d[0]['transitions']} transitions each: true reward "
+                 f"{_ms([x['true_reward_mean'] for x in d])}, R^2 of r_hat {_ms([x['r_hat_r2'] for x in d])}, "
+                 f"bias of r_hat {_ms([x['r_hat_bias'] for x in d])}, MAE {_ms([x['r_hat_mae'] for x in d])}")]
 
 
 def _vae_lines(rows):

@@ -71,7 +71,7 @@ HELP = {
     "rebuild_every": "stage 2: retrain the VAE and rebuild the balls every this many steps",
     "value_timing": "label a transition when it is used (update) or when collected (collect)",
     "stage2_anchor": "stage 2 (reward-free): weight of a trust region to the stage 1 policy, "
-                     "(pi - pi_1)^2 against Q / mean|Q| for DDPG/TD3, KL(pi_1 || pi) for PPO; 0: the paper",
+                     "(pi - pi_1)^2 against Q / mean|Q| for DDPG/TD3, KL(pi_1 || pi) for PPO; 0: the paper's",
     "refresh_values": "rebuild the balls on all of D* with the critic's current values, instead of "
                       "stage 1's samples and values",
 }

@@ -64,8 +64,8 @@ class Config:
     value_timing: str = "collect"
     refresh_values: bool = False
     # stage 2's trust region to the stage 1 policy (a departure from the paper; 0: Eq. 4 as is):
-    # DDPG/TD3 weigh mean((pi - pi_1)^2) against Q / mean|Q| (TD3+BC), PPO KL(pi_1 || pi)
-    stage2_anchor: float = 0.0
+    # DDPG/TD3 weigh mean((pi - pi_1)^2) against Q / mean|Q| (TD3+BC's alpha 2.5), PPO KL(pi_1 || pi)
+    stage2_anchor: float = 0.4
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
