@@ -185,14 +185,26 @@ def _probe(trainer, steps, seed, env_id, uniform=False):
 
 
 def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):
-    """r_hat against the true reward on uniform random actions in ``env_id`` (default: the
-    complex scenario): the actions a drifting actor may take, which D* holds only as far as
-    stage 1 explored. A positive bias means the balls pay actions more than the scenario does."""
+    """The balls on uniform random actions in ``env_id`` (default: the complex scenario), the
+    actions a drifting actor may take, which D* holds only as far as stage 1 explored: r_hat
+    against the true reward, Q_hat against the critic's Q on the same pairs (the values the
+    balls were built from). A positive bias: the balls pay these actions more than the truth."""
     obs, actions, rewards, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id, uniform=True)
-    r_hat, _ = trainer.label(obs, actions)
+    r_hat, q_hat = trainer.label(obs, actions)
+    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
     return {"transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
             "r_hat_r2": _r2(rewards, r_hat), "r_hat_bias": float((r_hat - rewards).mean()),
-            "r_hat_mae": float(np.abs(r_hat - rewards).mean())}
+            "r_hat_mae": float(np.abs(r_hat - rewards).mean()),
+            "q_hat_r2_critic": _r2(critic, q_hat), "q_hat_bias_critic": float((q_hat - critic).mean())}
+
+
+def _policy_lookup(trainer, seed, env_id=None, steps=PROBE_STEPS):
+    """Q_hat against the critic's Q on the exploring policy's own pairs, probed as
+    ``unseen_actions`` probes (same seed and length): the reference for its figures."""
+    obs, actions, _, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id)
+    _, q_hat = trainer.label(obs, actions)
+    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
+    return {"q_hat_r2_critic": _r2(critic, q_hat), "q_hat_bias_critic": float((q_hat - critic).mean())}
 
 
 def exact_horizon(gamma):
@@ -427,6 +439,7 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1, trainer.complex_id)
             result["unseen_actions"] = unseen_actions(trainer, EVAL_SEED + 2)
+            result["policy_actions"] = _policy_lookup(trainer, EVAL_SEED + 2)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
@@ -725,13 +738,17 @@ def _diagnostic_lines(rows):
 
 def _unseen_lines(rows):
     """Stage 1's balls on uniform random actions in the complex scenario (``unseen_actions``)."""
-    d = [r["unseen_actions"] for r in rows.get("zero-shot", []) if "unseen_actions" in r]
-    if not d:
+    rs = [r for r in rows.get("zero-shot", []) if "unseen_actions" in r]
+    if not rs:
         return []
+    d, p = [r["unseen_actions"] for r in rs], [r.get("policy_actions", {}) for r in rs]
     return ["", (f"stage 1's balls (ball scope) on uniform random actions in the complex scenario, "
                  f"{len(d)} seeds, {d[0]['transitions']} transitions each: true reward "
                  f"{_ms([x['true_reward_mean'] for x in d])}, R^2 of r_hat {_ms([x['r_hat_r2'] for x in d])}, "
-                 f"bias of r_hat {_ms([x['r_hat_bias'] for x in d])}, MAE {_ms([x['r_hat_mae'] for x in d])}")]
+                 f"bias of r_hat {_ms([x['r_hat_bias'] for x in d])}, MAE {_ms([x['r_hat_mae'] for x in d])}; "
+                 f"R^2 of Q_hat against the critic's Q {_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} "
+                 f"(on the exploring policy's own pairs: {_ms([x.get('q_hat_r2_critic', np.nan) for x in p])}), "
+                 f"bias {_ms([x.get('q_hat_bias_critic', np.nan) for x in d])}")]
 
 
 def _vae_lines(rows):
