@@ -101,8 +101,11 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # "keep": stage 1 has solved it, and stage 2 must keep it
     "control-td3": ({**CONTROL, "algo": "td3"}, (1_250, 5_000)),
     "keep-td3": ({**CONTROL, "algo": "td3"}, (5_000, 5_000)),
+    # PPO (1024-step rollouts) succeeds about half the time after 3 updates, always after 4
+    "control-ppo": ({**CONTROL, "algo": "ppo"}, (3_072, 8_192)),
+    "keep-ppo": ({**CONTROL, "algo": "ppo"}, (8_192, 8_192)),
 }
-CONTROLS = ("control-td3", "keep-td3")
+CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo")
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
