@@ -655,9 +655,10 @@ def _headline_lines(by_pair):
     """The positive controls' checks, then the issue's three targets, one line per pair, budget
     and measure of success, each pair marked with or without headroom."""
     out = ["### headline: the positive controls (one scenario in both stages)", "",
-           ("| pair_budget | success | seeds | stage 1 | GBRL | with reward | with reward - stage 1 "
-            "(headroom > spread) | GBRL - stage 1 (target >= 0) | GBRL / with reward |"),
-           "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+           ("| pair_budget | seeds | stage 1 | GBRL | GBRL, the paper's stage 2 | with reward | "
+            "with reward - stage 1 (headroom > spread) | GBRL - stage 1 (target >= 0) | GBRL / stage 1 | "
+            "GBRL / with reward |"),
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     tests = ["", "### headline: the targets, per pair and budget", "",
              ("| pair_budget | success | seeds | headroom | zero-shot | GBRL | with reward | GBRL / with reward "
               f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, "
@@ -670,8 +671,12 @@ def _headline_lines(by_pair):
             means = " | ".join(f"{m:.2f}" for m in t["means"])
             headroom = f"{t['headroom']:+.2f} (spread {t['headroom_spread']:.2f})"
             if tag.split("_")[0] in CONTROLS:
-                out.append(f"| {tag} | {what} | {t['seeds']} | {means} | {headroom} | {t['gain']:+.2f} | "
-                           f"{t['ratio']:.2f} |")
+                if what == "final":      # a short stage 1 has too few evaluations for the other
+                    z, g, w = t["means"]
+                    paper = (f"{g - t['others']['gbrl-paper'][0]:.2f}" if "gbrl-paper" in t["others"]
+                             else "n/a")
+                    out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {w:.2f} | {headroom} | "
+                               f"{t['gain']:+.2f} | {g / z if z > 0 else float('nan'):.2f} | {t['ratio']:.2f} |")
                 continue
             met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
             if all(name in t["others"] for name in ABLATIONS):
@@ -688,7 +693,9 @@ def _headline_lines(by_pair):
                  f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
                  "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
                  "larger sd of GBRL and zero-shot; the ablations over the seeds each shares with GBRL\n")
-    return (out if len(out) > 4 else []) + tests
+    out.append(f"\nsuccess of the final {EPISODES} greedy episodes, means over the seeds the rows share "
+               "(the paper's stage 2 over those it shares with GBRL)")
+    return (out if len(out) > 5 else []) + tests
 
 
 DIAGNOSTICS = (  # (row, key, what the probe saw)
