@@ -22,7 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
-from rl_transfer import EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _write, policy_change
+from rl_transfer import (EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _saturated, _stage1_states,
+                         _write, policy_change)
 
 from gbrl_adapter import Config, Trainer, evaluate
 
@@ -40,17 +41,15 @@ def run_one(algo, penalty, limit, seed, steps, run_dir):
     trainer = Trainer(config, run_dir=run_dir)
     clock = _Clock()
     trainer.pretrain()
-    states = trainer.dstar.arrays()["obs"][:trainer.stage1_size]
     result = {"algo": algo, "preact_penalty": penalty, "preact_limit": limit, "seed": seed,
-              "steps": list(steps),
-              "saturated_stage1": trainer.agent.saturated_fraction(states),
+              "steps": list(steps), "saturated_stage1": _saturated(trainer),
               "stage1": evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED),
               "stage1_curve": _curve(run_dir, ENV, "pretrain")}
-    before = trainer.agent.greedy_actions(states)
+    before = trainer.agent.greedy_actions(_stage1_states(trainer))
     trainer.finetune()
     result["policy_change"] = policy_change(trainer, before)
     result["curve"] = _curve(run_dir, ENV, "finetune")
-    result["saturated_stage2"] = trainer.agent.saturated_fraction(states)
+    result["saturated_stage2"] = _saturated(trainer)
     result["stage2"] = evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED)
     result.update(clock.read())
     result["provenance"] = _provenance()

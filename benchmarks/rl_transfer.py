@@ -192,22 +192,25 @@ def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):
     actions a drifting actor may take, which D* holds only as far as stage 1 explored: r_hat
     against the true reward, Q_hat against the critic's Q on the same pairs (the values the
     balls were built from). A positive bias: the balls pay these actions more than the truth."""
-    obs, actions, rewards, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id, uniform=True)
-    r_hat, q_hat = trainer.label(obs, actions)
-    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
+    rewards, r_hat, q_errors = _lookup(trainer, seed, env_id, steps, uniform=True)
     return {"transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
             "r_hat_r2": _r2(rewards, r_hat), "r_hat_bias": float((r_hat - rewards).mean()),
-            "r_hat_mae": float(np.abs(r_hat - rewards).mean()),
-            "q_hat_r2_critic": _r2(critic, q_hat), "q_hat_bias_critic": float((q_hat - critic).mean())}
+            "r_hat_mae": float(np.abs(r_hat - rewards).mean()), **q_errors}
 
 
 def _policy_lookup(trainer, seed, env_id=None, steps=PROBE_STEPS):
     """Q_hat against the critic's Q on the exploring policy's own pairs, probed as
     ``unseen_actions`` probes (same seed and length): the reference for its figures."""
-    obs, actions, _, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id)
-    _, q_hat = trainer.label(obs, actions)
+    return _lookup(trainer, seed, env_id, steps, uniform=False)[2]
+
+
+def _lookup(trainer, seed, env_id, steps, uniform):
+    """A probe's true rewards, its r_hat, and Q_hat's R^2 and bias against the critic's Q."""
+    obs, actions, rewards, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id, uniform)
+    r_hat, q_hat = trainer.label(obs, actions)
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
-    return {"q_hat_r2_critic": _r2(critic, q_hat), "q_hat_bias_critic": float((q_hat - critic).mean())}
+    return rewards, r_hat, {"q_hat_r2_critic": _r2(critic, q_hat),
+                            "q_hat_bias_critic": float((q_hat - critic).mean())}
 
 
 def exact_horizon(gamma):

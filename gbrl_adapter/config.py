@@ -83,9 +83,8 @@ class Config:
 
     @classmethod
     def from_checkpoint(cls, values):
-        """The config a checkpoint was made with: keys it predates take ``PREDATED``'s value,
-        the behaviour of the code that wrote it, not today's default."""
-        return cls.from_dict({**{k: v for k, v in PREDATED.items() if k not in values}, **values})
+        """The config a checkpoint was made with (``with_predated``)."""
+        return cls.from_dict(with_predated(values))
 
     @classmethod
     def from_dict(cls, values):
@@ -112,7 +111,13 @@ class Config:
 
 
 # What a checkpoint that predates a setting ran with (plain DPG, no anchor, the KL summed over
-# z's dimensions); ``Config.from_checkpoint`` fills them in, so that an old stage 1 is resumed or
+# z's dimensions); ``with_predated`` fills them in, so that an old stage 1 is resumed or
 # fine-tuned as it was made.
 PREDATED = {"preact_penalty": 0.0, "preact_limit": 0.0, "stage2_anchor": 0.0,
             "vae_reduction": "mean-kl-sum"}
+
+
+def with_predated(values):
+    """A checkpoint's settings, the keys it predates taking ``PREDATED``'s value: the behaviour
+    of the code that wrote it, not today's default."""
+    return {**{k: v for k, v in PREDATED.items() if k not in values}, **values}

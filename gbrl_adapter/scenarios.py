@@ -29,17 +29,17 @@ WALL_PENALTY, CLOSER_BONUS = 0.1, 0.1
 _PLUGINS = {"PointMaze": "gymnasium_robotics", "MiniGrid": "minigrid"}
 
 
-def register_gridmaze():
-    for name, layout in (("GridMaze-Small-v0", "small"), ("GridMaze-Detour-v0", "detour"),
-                         ("GridMaze-Large-v0", "large")):
-        if name not in gym.registry:
-            gym.register(name, entry_point="gbrl_adapter.gridmaze:GridMaze", kwargs={"layout": layout})
+BUILT_IN = {  # id: (entry point, kwargs) of the environments this package defines
+    **{name: ("gbrl_adapter.gridmaze:GridMaze", {"layout": layout}) for name, layout in
+       (("GridMaze-Small-v0", "small"), ("GridMaze-Detour-v0", "detour"), ("GridMaze-Large-v0", "large"))},
+    **{name: ("gbrl_adapter.scenarios:shaped_minigrid", {"task": task}) for name, task in R1_TASKS.items()},
+}
 
 
-def register_shaped():
-    for name, task in R1_TASKS.items():
+def register_built_in():
+    for name, (entry_point, kwargs) in BUILT_IN.items():
         if name not in gym.registry:
-            gym.register(name, entry_point="gbrl_adapter.scenarios:shaped_minigrid", kwargs={"task": task})
+            gym.register(name, entry_point=entry_point, kwargs=kwargs)
 
 
 def shaped_minigrid(task, **kwargs):
@@ -58,13 +58,17 @@ class ShapedR1(gym.Wrapper):
     ``info["success"]`` says whether the goal was reached.
     """
 
+    def __init__(self, env):
+        super().__init__(env)
+        from minigrid.core.world_object import Goal, Wall   # minigrid is an optional extra
+
+        self._goal_type, self._wall_type = Goal, Wall
+
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        from minigrid.core.world_object import Goal
-
         grid = self.env.unwrapped.grid
         self._goal = next(np.array([i, j]) for i in range(grid.width) for j in range(grid.height)
-                          if isinstance(grid.get(i, j), Goal))
+                          if isinstance(grid.get(i, j), self._goal_type))
         self._best = self._distance()
         return obs, {**info, "success": False}
 
@@ -72,10 +76,9 @@ class ShapedR1(gym.Wrapper):
         return int(np.abs(np.asarray(self.env.unwrapped.agent_pos) - self._goal).sum())
 
     def step(self, action):
-        from minigrid.core.world_object import Wall
-
         env = self.env.unwrapped
-        into_wall = action == env.actions.forward and isinstance(env.grid.get(*env.front_pos), Wall)
+        into_wall = action == env.actions.forward and isinstance(env.grid.get(*env.front_pos),
+                                                                 self._wall_type)
         obs, reward, terminated, truncated, info = self.env.step(action)
         success = bool(terminated and reward > 0)
         distance = self._distance()
@@ -124,8 +127,7 @@ def _import_plugin(env_id):
 
 def make_env(env_id, hide_reward=False):
     """``gym.make(env_id)`` with flat float32 observations; a clear ValueError for a bad id."""
-    register_gridmaze()
-    register_shaped()
+    register_built_in()
     _import_plugin(env_id)
     try:
         env = gym.make(env_id)

@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 from .agents import AGENTS
 from .approximator import REPRESENTATIONS, ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
-from .config import PREDATED, Config
+from .config import Config, with_predated
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
 from .vae import LatentEncoder
 
@@ -432,20 +432,19 @@ class Trainer:
         checkpoint taken at the start of stage 2 rebuilds the balls on stage 1's D*: the
         ablations of Fig. 5 and Table 12 from one stage 1."""
         state = read_checkpoint(path)
-        values = {**{k: v for k, v in PREDATED.items() if k not in state["config"]}, **state["config"]}
+        values = with_predated(state["config"])
         fresh_stage2 = state["stage"] == "finetune" and state["step"] == 0
+        changeable = BUDGET_KEYS | (FRESH_STAGE2_KEYS if fresh_stage2 else set())
         resegment = False
         for key, value in (overrides or {}).items():
             value = tuple(value) if isinstance(value, list) else value
             if key in SEGMENTATION_KEYS and fresh_stage2:
                 resegment = resegment or values.get(key) != value
-            elif key in FRESH_STAGE2_KEYS and fresh_stage2:
-                pass
-            elif key not in BUDGET_KEYS and values.get(key) != value:
+            elif key not in changeable and values.get(key) != value:
                 raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
                                  f"not {value!r}; start a new run directory to change it")
             values[key] = value
-        trainer = cls(Config.from_checkpoint(values), run_dir=run_dir, progress=progress)
+        trainer = cls(Config.from_dict(values), run_dir=run_dir, progress=progress)
         trainer._restore(state, path)
         trainer.encoder.load_state_dict(state["encoder"])
         trainer.approximator.regressor = state["approximator"]

@@ -43,10 +43,9 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
     every ball below it) and the nodes so used. A node is used when it is joined with a ball as
     a whole, or when the walk finds its two children in one component already (a leaf stands
     for its ball). The walk carries a used node down to its descendants and skips a subtree
-    that is already in ball i's component: no pair in it can change the components. (Marking
-    the nodes whose children already share a component took the walk from 1.05 to 0.38 s on
-    the 59882 balls of 1e6 x 8 blobs, the same components: later balls skip the subtrees that
-    earlier ones joined piece by piece.)
+    that is already in ball i's component: no pair in it can change the components. Marking
+    the nodes whose children already share a component lets later balls skip the subtrees that
+    earlier ones joined piece by piece, with the same components.
     """
     m = b_center.shape[0]
     n_nodes = left.shape[0]

@@ -51,6 +51,13 @@ class Agent:
         """Name -> nn.Module or optimiser, everything ``state_dict`` saves."""
         raise NotImplementedError
 
+    def greedy_actions(self, obs):
+        raise NotImplementedError
+
+    def saturated_fraction(self, obs, threshold=SATURATED):
+        """The share of the greedy actions' components with |a| > ``threshold`` over ``obs``."""
+        return float(np.mean(np.abs(self.greedy_actions(obs)) > threshold))
+
     def set_anchor(self, weight):
         """From now on, a penalty of ``weight`` on departing from the policy as it is now (a
         frozen copy of the actor); weight 0 removes it."""

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .base import SATURATED, Agent, as_tensor, mlp
+from .base import Agent, as_tensor, mlp
 
 
 class DDPG(Agent):
@@ -126,11 +126,6 @@ class DDPG(Agent):
         if self.preact_penalty != 0.0:
             loss = loss + self.preact_penalty * F.relu(pre.abs() - self.preact_limit).pow(2).mean()
         return loss
-
-    @torch.no_grad()
-    def saturated_fraction(self, obs, threshold=SATURATED):
-        """The share of the greedy actions' components with |a| > ``threshold`` over ``obs``."""
-        return float((self.actor(as_tensor(obs, self.device)).abs() > threshold).float().mean())
 
     def actor_due(self):
         return True

@@ -107,12 +107,12 @@ class PPO(Agent):
 
     @torch.no_grad()
     def saturated_fraction(self, obs, threshold=SATURATED):
-        """Over ``obs``: the share of the tanh mean's components with |mean| > ``threshold``
-        (Box), or of states whose greedy action has probability > ``threshold`` (Discrete)."""
-        out = self.actor(as_tensor(obs, self.device))
-        if self.discrete:
-            return float((torch.softmax(out, 1).max(1).values > threshold).float().mean())
-        return float((out.abs() > threshold).float().mean())
+        """Box: as ``Agent``'s, on the tanh mean; Discrete: the share of states whose greedy
+        action has probability > ``threshold``."""
+        if not self.discrete:
+            return super().saturated_fraction(obs, threshold)
+        probs = torch.softmax(self.actor(as_tensor(obs, self.device)), 1)
+        return float((probs.max(1).values > threshold).float().mean())
 
     @torch.no_grad()
     def value(self, obs, actions=None):
