@@ -8,17 +8,14 @@
 import argparse
 import dataclasses
 import json
+import signal
 import sys
 from pathlib import Path
 
-from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
-
-from .agents import AGENTS
-from .approximator import REPRESENTATIONS, SEGMENTERS
-from .config import Config
-from .scenarios import SCENARIOS
+from .config import CHOICES, Config, ConfigError
+from .runfiles import write_text
+from .scenarios import check_pair, make_env
 from .training import CHECKPOINT, Trainer, evaluate, read_checkpoint
-from .vae import VAE_REDUCTIONS
 
 DEFAULTS = Config()
 HELP = {
@@ -75,10 +72,6 @@ HELP = {
     "refresh_values": "rebuild the balls on all of D* with the critic's current values, instead of "
                       "stage 1's samples and values",
 }
-CHOICES = {"scenario": sorted(SCENARIOS), "algo": sorted(AGENTS), "segmenter": list(SEGMENTERS),
-           "scope": ["ball", "cluster", "global"], "value_timing": ["update", "collect"],
-           "representation": list(REPRESENTATIONS), "vae_reduction": sorted(VAE_REDUCTIONS),
-           "ball_capacity_mode": sorted(CAPACITY_MODES), "ball_merge": list(MERGE_RULES)}
 
 
 def _add_config_options(parser):
@@ -138,12 +131,30 @@ def _run_dir(args, config):
     return Path("runs") / f"{name}-{config.algo}-seed{config.seed}"
 
 
-def _trainer(args, need_stage1=False):
+def _config(given):
+    """The Config of the command line's settings; a bad one is named by its option."""
+    try:
+        return Config(**given)
+    except ConfigError as err:
+        flag = "--" + err.name.replace("_", "-")
+        raise ValueError(f"{flag} {_shown(err.value)}: {err.allowed}") from None
+
+
+def _shown(value):
+    return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def _trainer(args, finished, need_stage1=False):
+    """The run's Trainer, new or from its checkpoint; refused where the command's result file
+    ``finished`` exists already, so that no result is replaced by another run's."""
     given = _given(args)
-    config = Config(**given)
+    config = _config(given)
     run_dir = _run_dir(args, config)
     checkpoint = run_dir / CHECKPOINT
     progress = not args.no_progress and sys.stderr.isatty()
+    if (run_dir / finished).exists():
+        raise ValueError(f"{run_dir} holds {finished} already: that step of the run is finished "
+                         "(choose another --run-dir to train again)")
     if need_stage1 or args.resume:
         if not checkpoint.exists():
             what = "stage 1's" if need_stage1 else "a"
@@ -172,55 +183,73 @@ def format_table(rows):
     return "\n".join(lines)
 
 
+STAGE1_RESULTS, RESULTS = "stage1_results.json", "results.json"
+
+
+def _stage1_rows(trainer):
+    """Stage 1's evaluation, written once when stage 1 has ended (also when an interruption came
+    between the end of stage 1 and its evaluation); [] once stage 2 has moved the policy."""
+    path = trainer.run_dir / STAGE1_RESULTS
+    if path.exists():
+        return json.loads(path.read_text())
+    if trainer.stage != "finetune" or trainer.step != 0:
+        return []
+    rows = _evaluate_both(trainer, trainer.config.eval_episodes, "stage 1 (simple-trained)")
+    write_text(path, json.dumps(rows, indent=2))
+    return rows
+
+
 def _finish(trainer, rows):
     from .plots import latent_space, learning_curves
 
     out = trainer.run_dir
-    (out / "results.json").write_text(json.dumps(rows, indent=2))
     learning_curves(out / "log.csv", out / "learning_curves.png")
     latent_space(trainer, out / "latent_space.png")
+    write_text(out / RESULTS, json.dumps(rows, indent=2))    # last: its presence means finished
     print(format_table(rows))
     print(f"\nrun directory: {out}")
 
 
-def cmd_run(args):
-    trainer = _trainer(args)
-    episodes = trainer.config.eval_episodes
-    results_path = trainer.run_dir / "stage1_results.json"
-    if trainer.stage == "pretrain":
-        trainer.pretrain()
-        results_path.write_text(json.dumps(_evaluate_both(trainer, episodes, "stage 1 (simple-trained)")))
-    rows = json.loads(results_path.read_text())
+def _finetune_and_finish(trainer):
+    rows = _stage1_rows(trainer)
     trainer.finetune()
     how = "with reward" if trainer.config.finetune_reward else "GBRL, no reward"
-    rows += [r for r in _evaluate_both(trainer, episodes, f"stage 2 ({how})") if r["env"] == trainer.complex_id]
+    rows += [r for r in _evaluate_both(trainer, trainer.config.eval_episodes, f"stage 2 ({how})")
+             if r["env"] == trainer.complex_id]
     _finish(trainer, rows)
 
 
-def cmd_pretrain(args):
-    trainer = _trainer(args)
+def cmd_run(args):
+    trainer = _trainer(args, RESULTS)
     trainer.pretrain()
-    rows = _evaluate_both(trainer, trainer.config.eval_episodes, "stage 1 (simple-trained)")
-    (trainer.run_dir / "stage1_results.json").write_text(json.dumps(rows))
-    print(format_table(rows))
+    _finetune_and_finish(trainer)
+
+
+def cmd_pretrain(args):
+    trainer = _trainer(args, STAGE1_RESULTS)
+    if trainer.stage == "done" or (trainer.stage == "finetune" and trainer.step > 0):
+        raise ValueError(f"{trainer.run_dir}: stage 2 has begun, so stage 1's policy is gone and "
+                         f"cannot be evaluated again")
+    trainer.pretrain()
+    print(format_table(_stage1_rows(trainer)))
 
 
 def cmd_finetune(args):
-    trainer = _trainer(args, need_stage1=True)
-    trainer.finetune()
-    how = "with reward" if trainer.config.finetune_reward else "GBRL, no reward"
-    _finish(trainer, _evaluate_both(trainer, trainer.config.eval_episodes, f"stage 2 ({how})"))
+    _finetune_and_finish(_trainer(args, RESULTS, need_stage1=True))
 
 
 def cmd_evaluate(args):
     if args.run_dir is None:
         raise ValueError("evaluate needs --run-dir")
+    if args.episodes < 1:
+        raise ValueError(f"--episodes {args.episodes}: must be an integer >= 1")
     state = read_checkpoint(args.run_dir / CHECKPOINT)
     trainer = Trainer.load(args.run_dir / CHECKPOINT)
     label = f"after {state['stage']}" if state["stage"] != "done" else "fine-tuned"
     if args.env is None:
         rows = _evaluate_both(trainer, args.episodes, label)
     else:
+        check_pair(trainer.simple_env, make_env(args.env), trainer.config.algo)
         rows = [{"policy": label, "env": args.env,
                  **evaluate(trainer.agent, args.env, args.episodes, 20_000)}]
     print(format_table(rows))
@@ -229,17 +258,32 @@ def cmd_evaluate(args):
 COMMANDS = {"run": cmd_run, "pretrain": cmd_pretrain, "finetune": cmd_finetune, "evaluate": cmd_evaluate}
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (timeout, Slurm, Kubernetes) as an interrupt: the checkpoint is written alike."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         COMMANDS[args.command](args)
     except ValueError as err:
         print(f"gbrl: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("\ngbrl: interrupted; the last checkpoint is in the run directory (use --resume)",
+    except OSError as err:
+        print(f"gbrl: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as err:
+        how, code = ("terminated", 143) if isinstance(err, Terminated) else ("interrupted", 130)
+        print(f"\ngbrl: {how}; the last checkpoint is in the run directory (use --resume)",
               file=sys.stderr)
-        return 130
+        return code
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 

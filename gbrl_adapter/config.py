@@ -2,11 +2,40 @@
 
 import dataclasses
 import json
+import numbers
 from dataclasses import dataclass, field
 
 from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
+from granular_ball.cluster import SCOPES
 
+from .agents import AGENTS
+from .approximator import REPRESENTATIONS, SEGMENTERS
+from .scenarios import SCENARIOS
 from .vae import VAE_REDUCTIONS
+
+VALUE_TIMINGS = ("collect", "update")   # when stage 2 labels a transition (the Trainer's loop)
+CHOICES = {  # every setting with a fixed set of values, taken from the module that owns it
+    "scenario": tuple(sorted(SCENARIOS)), "algo": tuple(sorted(AGENTS)), "segmenter": SEGMENTERS,
+    "scope": tuple(SCOPES), "value_timing": VALUE_TIMINGS, "representation": REPRESENTATIONS,
+    "vae_reduction": tuple(VAE_REDUCTIONS), "ball_capacity_mode": tuple(CAPACITY_MODES),
+    "ball_merge": MERGE_RULES}
+AT_LEAST = {  # integer settings: the smallest allowed value
+    "seed": 0, "threads": 1, "pretrain_steps": 1, "finetune_steps": 0, "learning_starts": 0,
+    "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "batch_size": 1, "buffer_size": 1,
+    "rollout_steps": 1, "latent_dim": 1, "vae_hidden": 1, "vae_every": 1, "vae_steps": 1,
+    "min_capacity": 1, "ball_split_iterations": 0, "n_neighbors": 1, "rebuild_every": 1}
+NON_NEGATIVE = ("exploration_noise", "preact_penalty", "preact_limit", "kl_weight", "beta",
+                "stage2_anchor")
+POSITIVE = ("vae_lr", "actor_lr", "critic_lr")    # the last two may be None: the algorithm's own
+FLAGS = ("finetune_reward", "vanilla_vae", "conditional_decoder", "scale_delta", "refresh_values")
+
+
+class ConfigError(ValueError):
+    """A setting outside its allowed values; ``name`` is the setting."""
+
+    def __init__(self, name, value, allowed):
+        super().__init__(f"{name}={value!r}: {allowed}")
+        self.name, self.value, self.allowed = name, value, allowed
 
 
 @dataclass
@@ -69,14 +98,42 @@ class Config:
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        self.hidden = tuple(self.hidden)
-        for name, allowed in (("vae_reduction", VAE_REDUCTIONS), ("ball_capacity_mode", CAPACITY_MODES),
-                              ("ball_merge", MERGE_RULES)):
+        """Every setting checked against its allowed values (a ``ConfigError`` naming them)."""
+        for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {sorted(allowed)}")
-        for name in ("preact_penalty", "preact_limit", "stage2_anchor"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+                raise ConfigError(name, getattr(self, name), f"must be one of {', '.join(allowed)}")
+        for name, low in AT_LEAST.items():
+            if not _is_int(getattr(self, name)) or getattr(self, name) < low:
+                raise ConfigError(name, getattr(self, name), f"must be an integer >= {low}")
+        for name in NON_NEGATIVE + POSITIVE + ("gamma",):
+            value = getattr(self, name)
+            if value is None and name in ("actor_lr", "critic_lr"):
+                continue
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool)) \
+                    or not value >= 0.0 or value == float("inf") \
+                    or (name in POSITIVE and value == 0.0) or (name == "gamma" and value > 1.0):
+                what = ("in [0, 1]" if name == "gamma" else "> 0" if name in POSITIVE else ">= 0")
+                raise ConfigError(name, value, f"must be a finite number {what}")
+        for name in FLAGS:
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, getattr(self, name), "must be true or false")
+        for name in ("simple_env", "complex_env"):
+            if getattr(self, name) is not None and not (isinstance(getattr(self, name), str)
+                                                        and getattr(self, name)):
+                raise ConfigError(name, getattr(self, name), "must be a gymnasium id or None")
+        if isinstance(self.hidden, (str, bytes)) or not hasattr(self.hidden, "__len__") \
+                or len(self.hidden) == 0 or not all(_is_int(h) and h >= 1 for h in self.hidden):
+            raise ConfigError("hidden", self.hidden, "must be one or more integer widths >= 1")
+        self.hidden = tuple(self.hidden)
+        if self.buffer_size < self.batch_size:
+            raise ConfigError("buffer_size", self.buffer_size,
+                              f"must hold at least one minibatch (batch_size={self.batch_size})")
+        if not isinstance(self.segmenter_params, dict):
+            raise ConfigError("segmenter_params", self.segmenter_params, "must be a dict")
+        if self.segmenter == "gb" and self.segmenter_params:
+            raise ConfigError("segmenter_params", self.segmenter_params,
+                              "apply only to segmenter kmeans or dbscan; the balls take the ball_* "
+                              "and min_capacity settings")
 
     def to_json(self):
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -108,6 +165,10 @@ class Config:
             kwargs["preact_penalty"] = self.preact_penalty
             kwargs["preact_limit"] = self.preact_limit
         return kwargs
+
+
+def _is_int(value):
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 # What a checkpoint that predates a setting ran with (plain DPG, no anchor, the KL summed over

@@ -131,7 +131,7 @@ def make_env(env_id, hide_reward=False):
     _import_plugin(env_id)
     try:
         env = gym.make(env_id)
-    except gym.error.Error as err:
+    except (gym.error.Error, ImportError) as err:    # "module:Id-v0" imports the module first
         raise ValueError(f"cannot make environment {env_id!r}: {err}") from err
     space = env.observation_space
     keys = set(space.spaces) if isinstance(space, spaces.Dict) else set()

@@ -30,7 +30,6 @@ step, on which its lambda-returns bootstrap), so ``value_timing`` does not apply
 import contextlib
 import csv
 import dataclasses
-import os
 import time
 from pathlib import Path
 
@@ -39,9 +38,10 @@ import torch
 from tqdm.auto import tqdm
 
 from .agents import AGENTS
-from .approximator import REPRESENTATIONS, ObservationEncoder, ValueApproximator
+from .approximator import ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
 from .config import Config, with_predated
+from .runfiles import prepare_run_dir, write_atomically, write_text
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
 from .vae import LatentEncoder
 
@@ -114,9 +114,8 @@ class Trainer:
 
     def __init__(self, config, run_dir=None, progress=False):
         self.config = config
+        _check_device(config.device)
         torch.set_num_threads(config.threads)
-        if config.algo not in AGENTS:
-            raise ValueError(f"unknown algorithm {config.algo!r}; known: {sorted(AGENTS)}")
         self.simple_id, self.complex_id = resolve(config.scenario, config.simple_env, config.complex_env)
         self.simple_env = make_env(self.simple_id)
         self.complex_env = make_env(self.complex_id, hide_reward=True)
@@ -128,8 +127,6 @@ class Trainer:
         if self.discrete:
             kwargs["discrete"] = True
         self.agent = AGENTS[config.algo](obs_dim, n_actions, **kwargs)
-        if config.representation not in REPRESENTATIONS:
-            raise ValueError(f"unknown representation {config.representation!r}; known: {REPRESENTATIONS}")
         if config.representation == "observation":
             self.encoder = ObservationEncoder()
         else:
@@ -149,10 +146,9 @@ class Trainer:
         self.labelled = 0             # D*[:labelled] carry a reward (true, or r_hat in stage 2)
         self.stage, self.step, self.episodes = "pretrain", 0, 0
         self.rng = np.random.default_rng(config.seed)
-        self.run_dir = None if run_dir is None else Path(run_dir)
+        self.run_dir = None if run_dir is None else prepare_run_dir(run_dir)
         if self.run_dir is not None:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            (self.run_dir / "config.json").write_text(config.to_json())
+            write_text(self.run_dir / "config.json", config.to_json())
         self.log = RunLog(self.run_dir)
         self.progress = progress
         self._obs = None
@@ -258,6 +254,8 @@ class Trainer:
         loop = self._on_policy if self.agent.on_policy else self._off_policy
         with self._saved_on_interrupt():
             loop(self.simple_env, self.simple_id, steps, stage2=False, warmup=True)
+        if self.run_dir is not None and self.step % self.config.checkpoint_every != 0:
+            self.save()                  # the steps are kept if the build below is interrupted
         self._end_stage1()
 
     def _end_stage1(self):
@@ -418,12 +416,10 @@ class Trainer:
                 "values": getattr(self, "_values", None)}
 
     def save(self, path=None):
-        """Write the checkpoint atomically (a temporary file, then a rename)."""
+        """Write the checkpoint atomically and durably (``runfiles.write_atomically``)."""
         path = Path(path) if path is not None else self.run_dir / CHECKPOINT
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state(), tmp)
-        os.replace(tmp, path)
-        return path
+        state = self.state()
+        return write_atomically(path, lambda fh: torch.save(state, fh))
 
     @classmethod
     def load(cls, path, run_dir=None, progress=False, overrides=None):
@@ -446,7 +442,10 @@ class Trainer:
             values[key] = value
         trainer = cls(Config.from_dict(values), run_dir=run_dir, progress=progress)
         trainer._restore(state, path)
-        trainer.encoder.load_state_dict(state["encoder"])
+        try:
+            trainer.encoder.load_state_dict(state["encoder"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
         trainer.approximator.regressor = state["approximator"]
         if state["values"] is not None:
             trainer._values = state["values"]
@@ -516,4 +515,47 @@ def read_checkpoint(path):
         raise ValueError(f"checkpoint {path} is corrupt or not a GBRL checkpoint: {err}") from err
     if not isinstance(state, dict) or state.get("format") != 1 or state.get("stage") not in STAGES:
         raise ValueError(f"checkpoint {path} is not a GBRL checkpoint (format 1)")
+    missing = CHECKPOINT_KEYS - set(state)
+    if missing:
+        raise ValueError(f"checkpoint {path} is incomplete: it lacks {', '.join(sorted(missing))}")
+    bad = _non_finite(state["agent"], "agent") or _non_finite(state["encoder"], "encoder")
+    if bad:
+        raise ValueError(f"checkpoint {path} holds non-finite numbers (NaN or inf) in {bad}")
     return state
+
+
+CHECKPOINT_KEYS = {"format", "config", "stage", "step", "episodes", "stage1_size", "labelled",
+                   "agent", "encoder", "replay", "dstar", "rng", "approximator", "values"}
+
+
+def _non_finite(tree, where):
+    """The path of the first tensor or float array under ``tree`` holding NaN or inf, or None."""
+    if isinstance(tree, dict):
+        items = tree.items()
+    elif isinstance(tree, (list, tuple)):
+        items = enumerate(tree)
+    elif isinstance(tree, torch.Tensor):
+        return where if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else None
+    elif isinstance(tree, np.ndarray):
+        return where if tree.dtype.kind == "f" and not np.isfinite(tree).all() else None
+    else:
+        return None
+    for key, value in items:
+        found = _non_finite(value, f"{where}.{key}")
+        if found:
+            return found
+    return None
+
+
+def _check_device(device):
+    """A ValueError before training for a device torch cannot use here."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device={device!r} is not a torch device (e.g. cpu, cuda, cuda:1)") from err
+    if dev.type == "cuda" and (not torch.cuda.is_available()
+                               or (dev.index or 0) >= torch.cuda.device_count()):
+        raise ValueError(f"device={device!r}: CUDA is not available on this machine "
+                         f"({torch.cuda.device_count()} CUDA devices); use --device cpu")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"device={device!r}: only cpu and cuda are supported")

@@ -29,9 +29,11 @@ def test_run_on_a_tiny_budget_writes_its_run_directory(tmp_path, capsys):
 
     assert main(["evaluate", "--run-dir", str(run_dir), "--episodes", "2"]) == 0
     assert "fine-tuned" in capsys.readouterr().out
-    assert main(["run", "--run-dir", str(run_dir), *TINY]) == 2
-    assert "--resume" in capsys.readouterr().err
-    assert main(["run", "--run-dir", str(run_dir), "--resume", *TINY]) == 0   # already done
+    before = (run_dir / "results.json").read_bytes()
+    for again in ([], ["--resume"]):        # a finished run is never trained or scored again
+        assert main(["run", "--run-dir", str(run_dir), *again, *TINY]) == 2
+        assert "finished" in capsys.readouterr().err
+    assert (run_dir / "results.json").read_bytes() == before
 
 
 def test_run_in_one_scenario_prints_each_row_once(tmp_path, capsys):

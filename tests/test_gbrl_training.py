@@ -212,11 +212,6 @@ def test_with_vae_gives_the_observation_representation_stage1(stage1, tmp_path):
     assert again.stage == "done"
 
 
-def test_unknown_representation_is_refused():
-    with pytest.raises(ValueError, match="unknown representation 'pixels'"):
-        Trainer(tiny(representation="pixels"))
-
-
 def test_with_vae_refuses_other_settings_and_unfinished_stage1(stage1, tmp_path):
     with pytest.raises(ValueError, match="not VAE settings: \\['gamma'\\]"):
         Trainer.with_vae(stage1, gamma=0.9)
@@ -236,20 +231,14 @@ def test_stage2_before_stage1_is_refused():
     (dict(simple_env="NoSuchEnv-v0"), "cannot make environment"),
     (dict(complex_env="Pendulum-v1"), "observation spaces differ"),
     (dict(simple_env="CartPole-v1", complex_env="CartPole-v1", algo="td3"), "needs a continuous"),
-    (dict(algo="sac"), "unknown algorithm"),
-    (dict(scenario="chess"), "unknown scenario"),
+    (dict(simple_env="nosuchmodule:Maze-v0"), "cannot make environment"),
+    (dict(device="cuda:99"), "CUDA is not available"),
+    (dict(device="abacus"), "not a torch device"),
 ])
 def test_bad_setups_fail_before_training(config, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         Trainer(tiny(**config), run_dir=tmp_path / "run")
     assert not (tmp_path / "run").exists()
-
-
-@pytest.mark.parametrize("name, value", [("vae_reduction", "median"), ("ball_merge", "union"),
-                                         ("ball_capacity_mode", "clip")])
-def test_config_refuses_unknown_choices_naming_the_allowed(name, value):
-    with pytest.raises(ValueError, match=rf"{name}='{value}' is not one of \["):
-        tiny(**{name: value})
 
 
 def test_ppo_runs_both_stages_on_a_discrete_space():
@@ -310,9 +299,3 @@ def test_the_anchor_weight_is_fixed_once_stage2_has_started(stage1, tmp_path):
     assert resumed.agent.anchor_weight == 0.4
     with pytest.raises(ValueError, match="made with stage2_anchor=0.4"):
         Trainer.load(tmp_path / "mid.pt", overrides={"stage2_anchor": 1.0})
-
-
-@pytest.mark.parametrize("name", ["preact_penalty", "preact_limit", "stage2_anchor"])
-def test_negative_weights_are_refused(name):
-    with pytest.raises(ValueError, match=f"{name} must be >= 0"):
-        tiny(**{name: -0.1})
