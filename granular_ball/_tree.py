@@ -106,13 +106,21 @@ def _dist(q, X, i):
 
 
 @njit(cache=True)
-def scan_rows(q, Xs, order, lo, hi, best_d, best_i):
-    """Offer rows ``[lo, hi)`` of ``Xs`` to the sorted k-best lists (ties: smaller index first)."""
+def scan_rows(q, Xs, order, lo, hi, identical, best_d, best_i):
+    """Offer rows ``[lo, hi)`` of ``Xs`` to the sorted k-best lists (ties: smaller index first).
+
+    ``identical``: the rows are one row repeated, their indices ascending (``GranularBalls``),
+    so one distance serves all and the offers stop at the first refused: O(k), not O(hi - lo).
+    """
     k = best_d.shape[0]
+    dist = _dist(q, Xs, lo) if identical else 0.0
     for p in range(lo, hi):
-        dist = _dist(q, Xs, p)
+        if not identical:
+            dist = _dist(q, Xs, p)
         idx = order[p]
         if dist > best_d[k - 1] or (dist == best_d[k - 1] and idx >= best_i[k - 1]):
+            if identical:
+                break
             continue
         j = k - 1
         while j > 0 and (best_d[j - 1] > dist or (best_d[j - 1] == dist and best_i[j - 1] > idx)):
@@ -124,9 +132,32 @@ def scan_rows(q, Xs, order, lo, hi, best_d, best_i):
 
 
 @njit(cache=True)
+def identical_balls(points, order, offsets):
+    """Whether each ball's rows are one row repeated (bitwise equal); those balls get their
+    ``order`` segment sorted ascending, as ``scan_rows`` expects (the rows are alike, so
+    ``points`` need not move)."""
+    m = offsets.shape[0] - 1
+    out = np.zeros(m, dtype=np.bool_)
+    for b in range(m):
+        lo, hi = offsets[b], offsets[b + 1]
+        same = True
+        for p in range(lo + 1, hi):
+            for t in range(points.shape[1]):
+                if points[p, t] != points[lo, t]:
+                    same = False
+                    break
+            if not same:
+                break
+        if same and hi - lo > 1:
+            out[b] = True
+            order[lo:hi] = np.sort(order[lo:hi])
+    return out
+
+
+@njit(cache=True)
 def knn_in_cluster(
     q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs, order,
-    best_d, best_i, stack, keys,
+    identical, best_d, best_i, stack, keys,
 ):
     """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1).
 
@@ -146,7 +177,7 @@ def knn_in_cluster(
             continue
         if left[t] < 0:
             b = t_ball[t]
-            scan_rows(q, Xs, order, offsets[b], offsets[b + 1], best_d, best_i)
+            scan_rows(q, Xs, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
             continue
         a = left[t]
         c = right[t]

@@ -27,7 +27,10 @@ class GranularBalls:
         The training rows in ball order (``points[p]`` is input row ``order[p]``), in the input's
         floating dtype.
     order : ndarray of shape (n,)
-        Input row index at each position.
+        Input row index at each position (ascending within a ball of ``identical`` rows).
+    identical : ndarray of shape (M,), bool
+        Whether a ball's rows are one row repeated: its neighbour queries take O(k), not
+        O(its size).
     offsets : ndarray of shape (M + 1,)
         Ball ``b`` covers positions ``offsets[b]:offsets[b + 1]``.
     centers : ndarray of shape (M, d)
@@ -67,6 +70,7 @@ class GranularBalls:
         self.tree_center_bound = _tree.center_bound(tree_left, tree_right, tree_center, tree_ball)
         self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
         self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
+        self.identical = _tree.identical_balls(points, order, offsets)
         self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
 
     def __getstate__(self):

@@ -9,6 +9,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _assign
 from ._parallel import run_rows
+from ._range import safe_exponent, scaled
 from .balls import (
     CAPACITY_MODES,
     GRAPH_EPS,
@@ -92,7 +93,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     n_clusters_ : int
         Number of clusters found.
     balls_ : GranularBalls
-        The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``.
+        The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``, in the
+        units of X * 2**scale_exponent_.
+    scale_exponent_ : int
+        0, unless the rows lie beyond the range where squared distances stay finite and nonzero
+        (about 1e-120 to 1e120 in float64, 1e-15 to 1e18 in float32): the balls are then built on
+        X * 2**scale_exponent_, which is exact and leaves every rule, hence the labels, unchanged.
     min_cluster_size_ : int
         The ``min_cluster_size`` used (the default's value for this fit when None).
     n_features_in_ : int
@@ -148,6 +154,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """
         self._validate_params()
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
+        self.scale_exponent_ = safe_exponent(X)
+        X = scaled(X, self.scale_exponent_)
         balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test,
                                  self.split_iterations)
         self.min_cluster_size_ = (
@@ -161,8 +169,10 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         return self
 
     def _query(self, X):
+        """Query rows validated and in the balls' units (``scale_exponent_``)."""
         check_is_fitted(self)
-        return validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+        X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+        return scaled(X, self.scale_exponent_)
 
     def predict_ball(self, X):
         """Ball of each row: the smallest distance-radius ratio |z - c_i| / u_i (Eq. 16).
@@ -228,10 +238,11 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         if scope not in SCOPES:
             raise ValueError(f"scope must be one of {sorted(SCOPES)}, got {scope!r}.")
         dist, idx = self._scoped_kneighbors(X, n_neighbors, scope)
-        return (dist, idx) if return_distance else idx
+        return (np.ldexp(dist, -self.scale_exponent_), idx) if return_distance else idx
 
     def _scoped_kneighbors(self, X, n_neighbors, scope):
-        """kneighbors on rows already validated, with arguments already checked."""
+        """kneighbors on rows already validated (``_query``), with arguments already checked;
+        the distances in the balls' units."""
         b = self.balls_
         n_q = X.shape[0]
         dist = np.empty((n_q, int(n_neighbors)))
@@ -242,5 +253,5 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
             X, start, stop, query_ball, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
             b.tree_center, b.tree_bound, b.tree_ball, b.tree_cluster, b.ball_labels,
-            b.cluster_sizes, b.offsets, b.points, b.order, b.tree_depth), min_rows=1024)
+            b.cluster_sizes, b.offsets, b.points, b.order, b.identical, b.tree_depth), min_rows=1024)
         return dist, idx

@@ -7,6 +7,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ._range import scaled
 from .balls import GRAPH_EPS, GRAPH_NEIGHBORS
 from .cluster import SCOPES, GranularBallClustering
 
@@ -126,6 +127,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         if check_input:
             check_is_fitted(self)
             X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
+        if check_input or self.clusterer_.scale_exponent_ != 0:
+            X = scaled(X, self.clusterer_.scale_exponent_)
         k = min(self.n_neighbors, self._y.shape[0])
         dist, idx = self.clusterer_._scoped_kneighbors(X, k, self.scope)
         weights = similarity_weights(dist)
