@@ -16,13 +16,12 @@ Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Transitio
 Choices the paper leaves open (Config): ``value_timing`` "update" labels each batch when it is
 used, or "collect" labels a transition once, when it is collected (Algorithm 1's order), and
 labels all of D again after each rebuild; both take Q_hat at pi'(s'), the target actor of Eq. 3.
-"collect" (the default) ran at 0.97x the steps/s of plain training against 0.80x for "update"
+"collect" (the default) labels each transition once instead of at every use, so it is faster
 (benchmarks/gbrl_speed.py), and fine-tuned no worse (benchmarks/gbrl_gridmaze.py).
 ``refresh_values`` True rebuilds the balls on all of D* with the current critic's values (stage 2
 samples carry their r_hat); False (the default) keeps stage 1's samples, rewards and values and
-refreshes only their codes. False lost less success on GridMaze (0.31 +- 0.04 against
-0.20 +- 0.12 over 3 seeds, benchmarks/gbrl_gridmaze.py) and avoids a loop in which a critic
-trained on r_hat feeds its own values back into the balls.
+refreshes only their codes. False lost less success on GridMaze (benchmarks/gbrl_gridmaze.py)
+and avoids a loop in which a critic trained on r_hat feeds its own values back into the balls.
 PPO collects a rollout first and labels it as a whole (r_hat, and V_hat at both ends of each
 step, on which its lambda-returns bootstrap), so ``value_timing`` does not apply.
 """

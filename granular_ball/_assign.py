@@ -74,6 +74,6 @@ def scoped_kneighbors(
                 q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs,
                 order, identical, best_d, best_i, stack, keys,
             )
-        for j in range(k):        # not dist[i] = best_d: that row copy costs 1.7 s of compile
+        for j in range(k):        # not dist[i] = best_d: a row copy is slow to compile
             dist[i, j] = best_d[j]
             idx[i, j] = best_i[j]

@@ -139,13 +139,13 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
     right = np.empty(m - 1, dtype=np.int64)
     height = np.empty(m - 1)
     mass = np.empty(2 * m - 1, dtype=np.int64)
-    for i in range(m):      # a loop, not mass[:m] = sizes: that slice costs 1.7 s of compile
+    for i in range(m):      # a loop, not mass[:m] = sizes: that slice is slow to compile
         mass[i] = sizes[i]
     e = 0
     for s in range(n_edges):
         t = order[s]
         a = _group(start, t)
-        b = np.int64(edge_hi[t])        # one type for both: _find compiles once (0.1 s)
+        b = np.int64(edge_hi[t])        # one type for both: _find compiles once
         ra = _find(parent, a)
         rb = _find(parent, b)
         if ra == rb:
@@ -312,7 +312,7 @@ def attach_noise(labels, edge_a, edge_b):
         parent[rb] = ra
         size[ra] += size[rb]
     n_labels = 0
-    for i in range(m):      # a loop: labels.max() costs 0.6 s of compile
+    for i in range(m):      # a loop: labels.max() is slow to compile
         n_labels = max(n_labels, labels[i] + 1)
     out = np.empty(m, dtype=np.int64)
     for i in range(m):

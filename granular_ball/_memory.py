@@ -1,8 +1,8 @@
 """Hand the heap's free pages back to the operating system (glibc's ``malloc_trim``).
 
 The split builds its tree level by level from many temporaries of a few MB each; glibc serves
-those from its heap, not from mmap, and keeps the freed pages resident (0.46x the input at
-1e6 x 8 blobs, measured with VmRSS), so the merge that follows would start above them. Elsewhere
+those from its heap, not from mmap, and keeps the freed pages resident (a sizeable fraction
+of the input, measured with VmRSS), so the merge that follows would start above them. Elsewhere
 than on glibc this does nothing.
 """
 

@@ -18,8 +18,8 @@ for the 17836 of 3e5 x 8). Each ball walks the split tree instead. A node bounds
 below it (``t_bound``, the sphere around them) and their radii; a node where the bounds decide
 every pair with the ball at once is joined (a union with the node) or counted as a whole, a
 subtree already in the ball's component is skipped, and only undecided nodes are opened. (A
-dual-tree walk over pairs of nodes was 5x slower on 1e6 x 8 blobs: in 8 dimensions the spheres
-of two nodes together are too loose to decide.) A bulk decision is taken only when it holds by
+dual-tree walk over pairs of nodes is slower: in 8 dimensions the spheres of two nodes
+together are too loose to decide.) A bulk decision is taken only when it holds by
 more than ``_SLACK`` relative to the magnitudes, so rounding never makes it differ from the
 pairwise test that the leaves apply. The walks take the balls in ``workers`` interleaved parts
 (one per thread, numba kernels that release the GIL); the result does not depend on how many.

@@ -11,8 +11,9 @@ def thread_count():
     """Threads for the kernels: numba's configured count (``NUMBA_NUM_THREADS``, by default the
     CPU count). Not ``numba.get_num_threads()``: that launches numba's threading layer, whose
     OpenMP backend sets the process's OpenMP thread count to it, and so torch's too where
-    torch's libgomp is loaded (a GBRL fine-tuning with one torch thread ran its updates on two,
-    5x slower on two busy cores). These kernels run in Python threads and never need that layer."""
+    torch's libgomp is loaded (a GBRL fine-tuning with one torch thread would run its updates
+    on all cores, much slower on busy ones). These kernels run in Python threads and never need
+    that layer."""
     return numba.config.NUMBA_NUM_THREADS
 
 

@@ -264,10 +264,10 @@ def extent_scale(n_features):
 
 
 GRAPH_NEIGHBORS = 8  # k of the density merge's graph over the balls: the quality suite's mean
-# ARI is the same for every k from 6 to 15, and 8 instead of 15 fits 1e6 x 8 blobs in 3.2 s, not 4.0
+# ARI is the same for every k from 6 to 15, and a smaller graph is faster to build and merge
 GRAPH_EPS = 0.5  # the graph's centres are (1 + eps)-approximate nearest ones (at most 1.5x the
-# exact r-th distance): 1e6 x 8 blobs fit in 3.6 s, not 5.3 (one thread), with labels unchanged on
-# every set of the quality and held-out suites and on 1e6 x 8 and 1e5 x 2 blobs
+# exact r-th distance): a faster search, with labels unchanged on every set of the quality and
+# held-out suites and on 1e6 x 8 and 1e5 x 2 blobs
 BLOCK_SEARCH_FEATURES = 12  # from this width on, ``nearest_centres`` searches by blocks
 BLOCK_SIZE = 512
 QUERY_ROWS = 8192  # balls per cKDTree query
@@ -280,16 +280,15 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     centre is at most (1 + eps) times as far as the exact r-th (cKDTree's ``eps``; the block
     search skips what is farther than its k-th over 1 + eps). The block search puts the ball
     first and breaks ties to the smaller id; cKDTree's order among ties is its own. Below
-    ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres: 2.1 s
-    against 3.2 s for the default 16 on the 161k balls of 1e6 x 8 blobs), ``QUERY_ROWS`` balls
-    at a time, so that its int64 ids never exist for all balls at once; from there on the block
-    search of ``_knn``. On those blobs, 2 threads: 8 dims 2.1 s (cKDTree) against 3.4 s
-    (blocks), 12 dims 6.9 s against 3.9 s, 32 dims 33 s against 4.5 s."""
+    ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres, faster
+    here than its default 16), ``QUERY_ROWS`` balls at a time, so that its int64 ids never exist
+    for all balls at once; from there on the block search of ``_knn``: a k-d tree prunes well in
+    a few dimensions and poorly in many, where the blocks' matrix products win."""
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
     idx = np.empty((m, k + 1), dtype=np.int32 if m < 2**31 else np.int64)
     if centers.shape[1] < BLOCK_SEARCH_FEATURES:
-        # Imported here, not at the top: scipy.spatial is 0.2 s of a 1 s import.
+        # Imported here, not at the top: scipy.spatial is a large part of the import time.
         from scipy.spatial import cKDTree
 
         tree = cKDTree(centers, leafsize=64)
@@ -308,7 +307,7 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
             np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes],
             1.0 / (1.0 + eps))
-    with threadpool_limits(1, user_api="blas"):  # threaded BLAS inside 2 threads: 12.4 s, not 4.5 s
+    with threadpool_limits(1, user_api="blas"):  # the parts are threads already: no BLAS threads inside
         run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
     return dist, idx
 

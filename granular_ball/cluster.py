@@ -78,13 +78,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     graph_neighbors : int, default=8
         Under ``merge="density"`` (ignored by the other merges): each ball is linked to this
         many nearest ball centres, the graph the hierarchy is built on. The quality suite's
-        mean ARI is the same for every value from 6 to 15; 8 instead of 15 fits 1e6 x 8 blobs
-        in 3.2 s, not 4.0 s. 1 leaves most balls unlinked (131 clusters where 8 find 4).
+        mean ARI is the same for every value from 6 to 15, and a smaller graph is faster;
+        1 leaves most balls unlinked (131 clusters where 8 find 4).
     graph_eps : float, default=0.5
         Under ``merge="density"``: the listed centres are (1 + graph_eps)-approximate nearest
         ones, the r-th at most 1 + graph_eps times as far as the exact r-th; 0 lists the exact
-        ones. 0.5 fits 1e6 x 8 blobs in 3.6 s, not 5.3 s (one thread), with the labels of
-        every set of the quality and held-out suites unchanged.
+        ones. 0.5 searches faster than 0, with the labels of every set of the quality and
+        held-out suites unchanged.
 
     Attributes
     ----------
