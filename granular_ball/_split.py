@@ -13,7 +13,7 @@ of Algorithm 2 is ``balls.split_tree``; it runs ``split_nodes`` over a level's n
 import numpy as np
 from numba import njit
 
-# Readings of "GB stops splitting when its capacity < eta after splitting" (DESIGN.md rule 4).
+# Readings of "GB stops splitting when its capacity < eta after splitting" (docs/granular-balls.md, the split, item 4).
 CAPACITY_REJECT = 0  # a split that leaves a child under min_capacity is undone
 CAPACITY_FREEZE = 1  # the split stays; a child under min_capacity is not split further
 

@@ -1,7 +1,7 @@
 """Plain NumPy references of the paper's rules: the obvious loops, for the tests to compare with.
 
 Nothing here is fast; everything is written straight from the equations (Eq. 1, 10-16) and the
-readings of DESIGN.md, with M x M and n x M matrices where convenient.
+readings of docs/granular-balls.md, with M x M and n x M matrices where convenient.
 """
 
 import numpy as np
