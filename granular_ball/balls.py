@@ -349,7 +349,9 @@ def merge_balls(balls, rule, min_samples, min_cluster_size, graph_neighbors=GRAP
         return merge_overlapping(balls, 1.0)
     if rule == "extent":
         return merge_overlapping(balls, extent_scale(balls.centers.shape[1]))
-    return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps)
+    if rule == "density":
+        return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps)
+    raise ValueError(f"merge rule must be one of {', '.join(MERGE_RULES)}, got {rule!r}")
 
 
 MERGE_RULES = ("paper", "extent", "density")

@@ -121,3 +121,11 @@ def test_pickle_round_trip_and_refit_determinism(Est):
         np.testing.assert_array_equal(a.labels_, b.labels_)
         for name in ("order", "offsets", "centers", "radii", "ball_labels", "tree_center"):
             assert np.array_equal(getattr(a.balls_, name), getattr(b.balls_, name))
+
+
+def test_merge_balls_refuses_an_unknown_rule():
+    from granular_ball.balls import merge_balls, split_into_balls
+
+    balls = split_into_balls(X_OK, 5)
+    with pytest.raises(ValueError, match="merge rule must be one of paper, extent, density, got 'union'"):
+        merge_balls(balls, "union", 5, 10)
