@@ -89,16 +89,17 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     Attributes
     ----------
     labels_ : ndarray of shape (n_samples,)
-        Cluster of each training row, 0 .. n_clusters_ - 1.
+        Cluster of each training row, 0 .. ``n_clusters_ - 1``.
     n_clusters_ : int
         Number of clusters found.
     balls_ : GranularBalls
         The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``, in the
-        units of X * 2**scale_exponent_.
+        units of ``X * 2**scale_exponent_``.
     scale_exponent_ : int
         0, unless the rows lie beyond the range where squared distances stay finite and nonzero
         (about 1e-120 to 1e120 in float64, 1e-15 to 1e18 in float32): the balls are then built on
-        X * 2**scale_exponent_, which is exact and leaves every rule, hence the labels, unchanged.
+        ``X * 2**scale_exponent_``, which is exact and leaves every rule, hence the labels,
+        unchanged.
     min_cluster_size_ : int
         The ``min_cluster_size`` used (the default's value for this fit when None).
     n_features_in_ : int
