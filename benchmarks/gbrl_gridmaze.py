@@ -21,6 +21,8 @@ import numpy as np
 from gbrl_adapter import Config, Trainer, evaluate
 from gbrl_adapter.training import CHECKPOINT
 
+EVAL_SEED = 50_000   # the final evaluations' episodes, apart from every seed training uses
+
 STAGE2 = {  # key: (row name, stage 2 settings)
     "update": ("GBRL, no reward (value_timing=update, refresh_values=True)",
                {"value_timing": "update", "refresh_values": True}),
@@ -56,11 +58,11 @@ def main():
             first = Trainer(config, run_dir=Path(tmp) / f"s{seed}")
             first.pretrain()
             rows.setdefault("stage 1 policy, zero-shot", []).append(
-                evaluate(first.agent, first.complex_id, episodes, 50_000))
+                evaluate(first.agent, first.complex_id, episodes, EVAL_SEED))
             for name, extra in (STAGE2[key] for key in args.stage2):
                 trainer = Trainer.load(Path(tmp) / f"s{seed}" / CHECKPOINT, overrides=extra)
                 trainer.finetune()
-                rows.setdefault(name, []).append(evaluate(trainer.agent, trainer.complex_id, episodes, 50_000))
+                rows.setdefault(name, []).append(evaluate(trainer.agent, trainer.complex_id, episodes, EVAL_SEED))
             total = config.pretrain_steps + config.finetune_steps
             if args.no_ideal:
                 print(f"seed {seed} done", flush=True)
@@ -69,7 +71,7 @@ def main():
                                    eval_every=10**9, checkpoint_every=10**9))
             ideal.pretrain()
             rows.setdefault(f"ideal: TD3 in the large maze with reward ({total} steps)", []).append(
-                evaluate(ideal.agent, ideal.complex_id, episodes, 50_000))
+                evaluate(ideal.agent, ideal.complex_id, episodes, EVAL_SEED))
             print(f"seed {seed} done", flush=True)
     print(f"\n| policy in GridMaze-Large-v0 | success (mean ± sd, {len(seeds)} seeds) | return | per seed |")
     print("|---|---:|---:|---|")

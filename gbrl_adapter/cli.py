@@ -15,7 +15,7 @@ from pathlib import Path
 from .config import CHOICES, Config, ConfigError
 from .runfiles import write_text
 from .scenarios import check_pair, make_env
-from .training import CHECKPOINT, Trainer, evaluate, read_checkpoint
+from .training import CHECKPOINT, REPORT_EVAL_SEED, Trainer, evaluate, read_checkpoint
 
 DEFAULTS = Config()
 HELP = {
@@ -170,7 +170,7 @@ def _trainer(args, finished, need_stage1=False):
 def _evaluate_both(trainer, episodes, label):
     rows = []
     for env_id in trainer.env_ids():
-        result = evaluate(trainer.agent, env_id, episodes, 20_000 + trainer.config.seed)
+        result = evaluate(trainer.agent, env_id, episodes, REPORT_EVAL_SEED + trainer.config.seed)
         rows.append({"policy": label, "env": env_id, **result})
     return rows
 
@@ -251,7 +251,7 @@ def cmd_evaluate(args):
     else:
         check_pair(trainer.simple_env, make_env(args.env), trainer.config.algo)
         rows = [{"policy": label, "env": args.env,
-                 **evaluate(trainer.agent, args.env, args.episodes, 20_000)}]
+                 **evaluate(trainer.agent, args.env, args.episodes, REPORT_EVAL_SEED)}]
     print(format_table(rows))
 
 

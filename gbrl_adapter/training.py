@@ -48,6 +48,10 @@ LOG_FIELDS = ("time", "stage", "step", "event", "env", "return", "success", "len
               "critic_loss", "vae_loss", "n_segments")
 CHECKPOINT = "checkpoint.pt"
 STAGES = ("pretrain", "finetune", "done")
+# Seeds of the environments' episodes, apart for each purpose so that no two draw the same starts:
+EPISODE_SEED_STRIDE = 100_003   # training episode e of run seed s starts from seed s * stride + e
+TRAINING_EVAL_SEED = 10_000     # the evaluations during training: this + the run's seed
+REPORT_EVAL_SEED = 20_000       # the gbrl command's tables: this + the run's seed
 
 
 def evaluate(agent, env_id, episodes, seed):
@@ -206,7 +210,7 @@ class Trainer:
                        n_segments=self.approximator.n_segments)
 
     def _reset(self, env):
-        obs, _ = env.reset(seed=self.config.seed * 100_003 + self.episodes)
+        obs, _ = env.reset(seed=self.config.seed * EPISODE_SEED_STRIDE + self.episodes)
         self.episodes += 1
         self._ep_return, self._ep_length, self._ep_success = 0.0, 0, False
         return obs
@@ -218,7 +222,7 @@ class Trainer:
     def _evaluate_now(self):
         c = self.config
         for env_id in self.env_ids():
-            result = evaluate(self.agent, env_id, c.eval_episodes, 10_000 + c.seed)
+            result = evaluate(self.agent, env_id, c.eval_episodes, TRAINING_EVAL_SEED + c.seed)
             self.log.write(stage=self.stage, step=self.step, event="eval", env=env_id, **result)
 
     def _env_step(self, env, env_id, action):

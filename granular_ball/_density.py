@@ -15,7 +15,7 @@ cluster (noise) join the cluster that the spanning forest reaches first from the
 import numpy as np
 from numba import njit
 
-from ._merge import _find
+from ._disjoint_set import find, root
 
 
 @njit(cache=True)
@@ -145,9 +145,9 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
     for s in range(n_edges):
         t = order[s]
         a = _group(start, t)
-        b = np.int64(edge_hi[t])        # one type for both: _find compiles once
-        ra = _find(parent, a)
-        rb = _find(parent, b)
+        b = np.int64(edge_hi[t])        # one type for both: find compiles once
+        ra = find(parent, a)
+        rb = find(parent, b)
         if ra == rb:
             continue
         tree_a[e] = a
@@ -297,12 +297,8 @@ def attach_noise(labels, edge_a, edge_b):
     for t in range(edge_a.shape[0]):
         a = edge_a[t]
         b = edge_b[t]
-        ra = a
-        while parent[ra] != ra:
-            ra = parent[ra]
-        rb = b
-        while parent[rb] != rb:
-            rb = parent[rb]
+        ra = root(parent, a)
+        rb = root(parent, b)
         if tag[ra] < 0 and tag[rb] >= 0:
             tag[ra] = _resolve(parent, tag, b)
         elif tag[rb] < 0 and tag[ra] >= 0:
@@ -316,9 +312,7 @@ def attach_noise(labels, edge_a, edge_b):
         n_labels = max(n_labels, labels[i] + 1)
     out = np.empty(m, dtype=np.int64)
     for i in range(m):
-        r = i
-        while parent[r] != r:
-            r = parent[r]
+        r = root(parent, i)
         if tag[r] < 0:
             tag[r] = n_labels
             n_labels += 1

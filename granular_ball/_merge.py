@@ -28,6 +28,7 @@ pairwise test that the leaves apply. The walks take the balls in ``workers`` int
 import numpy as np
 from numba import njit
 
+from ._disjoint_set import find, union
 from ._tree import _dist
 
 _SLACK = 1e-9
@@ -68,27 +69,27 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
             if not used[t] and left[t] >= 0:
                 a = _whole(left, used, t_ball, m, left[t])
                 c = _whole(left, used, t_ball, m, right[t])
-                if a >= 0 and c >= 0 and _find(parent, a) == _find(parent, c):
-                    _union(parent, m + t, a)              # its children are in one component
+                if a >= 0 and c >= 0 and find(parent, a) == find(parent, c):
+                    union(parent, m + t, a)              # its children are in one component
                     used[t] = True
             if used[t]:
                 r = m + t
-            if r >= 0 and _find(parent, r) == _find(parent, i):
+            if r >= 0 and find(parent, r) == find(parent, i):
                 continue
             dc = _dist(q, t_center, t)
             if left[t] < 0:
                 if dc - (u + b_radius[t_ball[t]]) < 0.0:
-                    _union(parent, i, t_ball[t])
+                    union(parent, i, t_ball[t])
                     if r >= 0:
-                        _union(parent, i, r)
+                        union(parent, i, r)
                 continue
             eps = _SLACK * (dc + t_bound[t] + u + t_max_u[t])
             if dc - t_bound[t] - (u + t_max_u[t]) > eps:
                 continue                                  # no ball below overlaps i
             if dc + t_bound[t] - (u + t_min_u[t]) < -eps:
-                _union(parent, i, m + t)                  # every ball below overlaps i
+                union(parent, i, m + t)                  # every ball below overlaps i
                 if r >= 0:
-                    _union(parent, i, r)
+                    union(parent, i, r)
                 used[t] = True
                 continue
             stack[top + 1] = left[t]
@@ -158,16 +159,16 @@ def unite(forests, used, left, right, t_ball, m):
     parent = forests[0].copy()
     for w in range(1, forests.shape[0]):
         for e in range(parent.shape[0]):
-            _union(parent, e, _find(forests[w], e))
+            union(parent, e, find(forests[w], e))
     used = used.copy()
     for t in range(left.shape[0]):                  # parents before children
         if not used[t]:
             continue
         if left[t] < 0:
-            _union(parent, m + t, t_ball[t])
+            union(parent, m + t, t_ball[t])
         else:
-            _union(parent, m + t, m + left[t])
-            _union(parent, m + t, m + right[t])
+            union(parent, m + t, m + left[t])
+            union(parent, m + t, m + right[t])
             used[left[t]] = True
             used[right[t]] = True
     return parent
@@ -222,7 +223,7 @@ def join_candidates(parent, cand, x, b_center, b_radius):
         ui = b_radius[i]
         uj = b_radius[j]
         if _dist(b_center[i], b_center, j) - (ui + uj) < min(ui, uj) / min(x[i], x[j]):
-            _union(parent, i, j)
+            union(parent, i, j)
 
 
 @njit(cache=True)
@@ -232,31 +233,9 @@ def component_labels(parent, m):
     root_label = np.full(parent.shape[0], -1, dtype=np.int64)
     n_labels = 0
     for i in range(m):
-        r = _find(parent, i)
+        r = find(parent, i)
         if root_label[r] < 0:
             root_label[r] = n_labels
             n_labels += 1
         labels[i] = root_label[r]
     return labels
-
-
-@njit(cache=True)
-def _union(parent, a, b):
-    a = _find(parent, a)
-    b = _find(parent, b)
-    if a < b:
-        parent[b] = a
-    elif b < a:
-        parent[a] = b
-
-
-@njit(cache=True)
-def _find(parent, i):
-    root = i
-    while parent[root] != root:
-        root = parent[root]
-    while parent[i] != root:
-        nxt = parent[i]
-        parent[i] = root
-        i = nxt
-    return root

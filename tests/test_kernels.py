@@ -406,3 +406,25 @@ def test_regression_matches_brute_force(scope):
     np.testing.assert_array_equal(reg.predict(np.ascontiguousarray(Q), check_input=False), reg.predict(Q))
     reg1 = GranularBallRegressor(n_neighbors=5, scope=scope).fit(X, Y[:, 1])
     np.testing.assert_allclose(reg1.predict(Q), expected[:, 1], rtol=1e-10)
+
+
+def test_disjoint_set_gives_connected_components_rooted_at_their_smallest_element():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from granular_ball._disjoint_set import find, root, union
+
+    rng = np.random.default_rng(0)
+    n = 200
+    pairs = rng.integers(0, n, size=(150, 2))
+    parent = np.arange(n)
+    for a, b in pairs:
+        union(parent, a, b)
+    _, comp = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
+                                   directed=False)
+    roots = np.array([root(parent, i) for i in range(n)])
+    assert same_partition(roots, comp)
+    for r in np.unique(roots):
+        assert r == np.flatnonzero(roots == r).min()
+    np.testing.assert_array_equal([find(parent, i) for i in range(n)], roots)
+    assert all(parent[i] == roots[i] for i in range(n))      # find compressed every path
