@@ -22,10 +22,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
-from rl_transfer import (EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _saturated, _stage1_states,
-                         _write, policy_change)
+from rl_transfer import EPISODES, EVAL_SEED, _Clock, _curve, _provenance, _write
 
 from gbrl_adapter import Config, Trainer, evaluate
+from gbrl_adapter.diagnostics import policy_change, saturated_on_stage1_states, stage1_states
 
 HERE = Path(__file__).resolve().parent
 ENV = "GridMaze-Large-v0"
@@ -42,14 +42,14 @@ def run_one(algo, penalty, limit, seed, steps, run_dir):
     clock = _Clock()
     trainer.pretrain()
     result = {"algo": algo, "preact_penalty": penalty, "preact_limit": limit, "seed": seed,
-              "steps": list(steps), "saturated_stage1": _saturated(trainer),
+              "steps": list(steps), "saturated_stage1": saturated_on_stage1_states(trainer),
               "stage1": evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED),
               "stage1_curve": _curve(run_dir, ENV, "pretrain")}
-    before = trainer.agent.greedy_actions(_stage1_states(trainer))
+    before = trainer.agent.greedy_actions(stage1_states(trainer))
     trainer.finetune()
     result["policy_change"] = policy_change(trainer, before)
     result["curve"] = _curve(run_dir, ENV, "finetune")
-    result["saturated_stage2"] = _saturated(trainer)
+    result["saturated_stage2"] = saturated_on_stage1_states(trainer)
     result["stage2"] = evaluate(trainer.agent, ENV, EPISODES, EVAL_SEED)
     result.update(clock.read())
     result["provenance"] = _provenance()

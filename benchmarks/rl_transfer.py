@@ -56,7 +56,6 @@ between evaluations 5k steps apart.
 """
 
 import argparse
-import copy
 import csv
 import dataclasses
 import functools
@@ -72,16 +71,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sklearn.neighbors import NearestNeighbors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
 
-from gbrl_adapter import Config, Trainer, evaluate, make_env
+from gbrl_adapter import Config, Trainer, evaluate
+from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, policy_change,
+                                      policy_lookup, saturated_on_stage1_states, stage1_states,
+                                      unseen_actions)
 from gbrl_adapter.plots import _pyplot
-from gbrl_adapter.scenarios import resolve, to_env_action
+from gbrl_adapter.scenarios import resolve
 from gbrl_adapter.training import CHECKPOINT
-from granular_ball.regression import similarity_weights
+from granular_ball.cluster import SCOPES
 
 HERE = Path(__file__).resolve().parent
 CONTROL_ENV = "GridMaze-Small-v0"
@@ -133,9 +134,7 @@ VAE_ROWS = {"vanilla": {"vanilla_vae": True}, "gbrl-kl0.05": {"kl_weight": 0.05}
 DEFAULT_ROWS = ("zero-shot", "gbrl", "gbrl-paper", "reward", "scratch", "knn", "kmeans", "dbscan",
                 "vanilla")
 EPISODES, EVAL_SEED = 30, 50_000
-PROBE_STEPS = 3000
 LONG_PROBE_EPISODES = 30    # the long probes' episodes: enough to see rewards
-SCOPES = ("ball", "cluster", "global")
 
 
 # -- one result ---------------------------------------------------------------------------------
@@ -147,138 +146,6 @@ def _curve(run_dir, env_id, stage=None):
                   for r in csv.DictReader(fh) if r["event"] == "eval" and r["env"] == env_id
                   and stage in (None, r["stage"])}
     return list(points.values())
-
-
-def _r2(truth, pred):
-    var = float(np.var(truth))
-    return float("nan") if var == 0.0 else float(1.0 - np.mean((truth - pred) ** 2) / var)
-
-
-def _probe(trainer, steps, seed, env_id, uniform=False):
-    """The trainer's exploring policy (uniform random actions when ``uniform``) in ``env_id``,
-    with its true rewards, the discounted
-    Monte-Carlo return from each step to the end of its episode (unfinished episodes at the end
-    are dropped), and whether that return is close to the value a critic estimates: true where
-    the episode terminated, or where its time limit is at least ``exact_horizon`` steps away
-    (gamma^h <= 0.05), since a critic bootstraps through a time limit and the return stops."""
-    env, agent = make_env(env_id), trainer.agent
-    gamma = trainer.config.gamma
-    horizon = exact_horizon(gamma)
-    rows, episode = [], []
-    obs, _ = env.reset(seed=seed)
-    env.action_space.seed(seed)
-    for _ in range(steps):
-        if uniform:
-            action = np.asarray(env.action_space.sample(), np.float32).reshape(-1)
-            if not trainer.discrete:         # the agent's [-1, 1] scale, as D* stores actions
-                low, high = env.action_space.low, env.action_space.high
-                action = (2.0 * (action - low) / (high - low) - 1.0).astype(np.float32)
-        else:
-            action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
-        next_obs, reward, terminated, truncated, _ = env.step(to_env_action(action, env))
-        episode.append((obs, action, float(reward)))
-        obs = next_obs
-        if terminated or truncated:
-            ret = 0.0
-            for t, (o, a, r) in enumerate(reversed(episode)):
-                ret = r + gamma * ret
-                rows.append((o, a, r, ret, terminated or t >= horizon))
-            episode = []
-            obs, _ = env.reset()
-    env.close()
-    obs, actions, rewards, returns, exact = zip(*rows)
-    return (np.asarray(obs, np.float32), np.asarray(actions, np.float32),
-            np.asarray(rewards, np.float64), np.asarray(returns, np.float64), np.asarray(exact))
-
-
-def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):
-    """The balls on uniform random actions in ``env_id`` (default: the complex scenario), the
-    actions a drifting actor may take, which D* holds only as far as stage 1 explored: r_hat
-    against the true reward, Q_hat against the critic's Q on the same pairs (the values the
-    balls were built from). A positive bias: the balls pay these actions more than the truth."""
-    rewards, r_hat, q_errors = _lookup(trainer, seed, env_id, steps, uniform=True)
-    return {"transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
-            "r_hat_r2": _r2(rewards, r_hat), "r_hat_bias": float((r_hat - rewards).mean()),
-            "r_hat_mae": float(np.abs(r_hat - rewards).mean()), **q_errors}
-
-
-def _policy_lookup(trainer, seed, env_id=None, steps=PROBE_STEPS):
-    """Q_hat against the critic's Q on the exploring policy's own pairs, probed as
-    ``unseen_actions`` probes (same seed and length): the reference for its figures."""
-    return _lookup(trainer, seed, env_id, steps, uniform=False)[2]
-
-
-def _lookup(trainer, seed, env_id, steps, uniform):
-    """A probe's true rewards, its r_hat, and Q_hat's R^2 and bias against the critic's Q."""
-    obs, actions, rewards, _, _ = _probe(trainer, steps, seed, env_id or trainer.complex_id, uniform)
-    r_hat, q_hat = trainer.label(obs, actions)
-    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
-    return rewards, r_hat, {"q_hat_r2_critic": _r2(critic, q_hat),
-                            "q_hat_bias_critic": float((q_hat - critic).mean())}
-
-
-def exact_horizon(gamma):
-    """Steps h after which gamma^h <= 0.05 (299 at gamma 0.99)."""
-    return int(np.ceil(np.log(0.05) / np.log(gamma)))
-
-
-def _q_errors(returns, q, exact, prefix):
-    """R^2 and bias of ``q`` against the returns, on all probe transitions and on the exact ones."""
-    out = {f"{prefix}_r2": _r2(returns, q), f"{prefix}_bias": float((q - returns).mean())}
-    out[f"{prefix}_r2_exact"] = _r2(returns[exact], q[exact]) if exact.any() else float("nan")
-    out[f"{prefix}_bias_exact"] = float((q[exact] - returns[exact]).mean()) if exact.any() else float("nan")
-    return out
-
-
-def _knn_over_observations(trainer, obs):
-    """Eq. 15 without the VAE, a reference: (r_hat, Q_hat) from the k nearest stage 1 samples of
-    D* by their observation s in its own units, with Eq. 1's weights and the same stored rewards
-    and values as the balls."""
-    n, k = trainer.stage1_size, min(trainer.config.n_neighbors, trainer.stage1_size)
-    data = trainer.dstar.arrays()
-    dist, idx = NearestNeighbors(n_neighbors=k).fit(data["obs"][:n]).kneighbors(obs)
-    weights = similarity_weights(dist)
-    values = np.asarray(trainer._values[:n], np.float64).reshape(-1)
-    return (weights * data["rewards"][:n][idx]).sum(axis=1), (weights * values[idx]).sum(axis=1)
-
-
-def episode_limit(env_id):
-    """The time limit of an episode of ``env_id``: gymnasium's, GridMaze's or MiniGrid's."""
-    env = make_env(env_id)
-    limit = (env.spec.max_episode_steps or getattr(env.unwrapped, "max_episode_steps", None)
-             or env.unwrapped.max_steps)
-    env.close()
-    return int(limit)
-
-
-def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
-    """Errors of r_hat (against the true reward) and Q_hat (against Monte-Carlo returns, and
-    against the critic's Q on the same pairs: how much of the values the balls were built from
-    the approximation keeps) on a probe of ``steps`` steps in ``env_id`` (default: the complex
-    scenario), per scope when the segmentation is the balls, and for ``_knn_over_observations``
-    ("obs_knn"); the critic's own Q too."""
-    obs, actions, rewards, returns, exact = _probe(trainer, steps, seed, env_id or trainer.complex_id)
-    approx = trainer.approximator
-    Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
-    critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
-    out = {"probe_transitions": len(rewards), "true_reward_mean": float(rewards.mean()),
-           "mc_return_mean": float(returns.mean()), "mc_return_sd": float(returns.std()),
-           "exact_transitions": int(exact.sum()), "exact_horizon": exact_horizon(trainer.config.gamma)}
-
-    def errors(r_hat, q_hat):
-        return {"r_hat_r2": _r2(rewards, r_hat), "r_hat_mae": float(np.abs(rewards - r_hat).mean()),
-                **_q_errors(returns, q_hat, exact, "q_hat"), "q_hat_sd": float(q_hat.std()),
-                "q_hat_r2_critic": _r2(critic, q_hat)}
-
-    for scope in SCOPES if approx.segmenter == "gb" else (approx.segmenter,):
-        regressor = copy.copy(approx.regressor)
-        if approx.segmenter == "gb":
-            regressor.scope = scope
-        y = regressor.predict(Z)
-        out[scope] = errors(y[:, 0], y[:, 1])
-    out["obs_knn"] = errors(*_knn_over_observations(trainer, obs))
-    out["critic"] = _q_errors(returns, critic, exact, "q")
-    return out
 
 
 def _cpu():
@@ -381,24 +248,6 @@ def stage1_dir(stage1_cache, seed, vae_row=None):
     return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
 
 
-def policy_change(trainer, before):
-    """How far the greedy policy moved from ``before`` (its actions on the same states):
-    the mean |a - a_before| per component, or for a Discrete space the share of states whose
-    greedy action changed."""
-    after = trainer.agent.greedy_actions(_stage1_states(trainer))
-    return float(np.mean(after != before) if trainer.discrete else np.abs(after - before).mean())
-
-
-def _stage1_states(trainer):
-    return trainer.dstar.arrays()["obs"][:trainer.stage1_size]
-
-
-def _saturated(trainer):
-    """The share of saturated greedy actions (``Agent.saturated_fraction``) on the states of
-    stage 1's D*: the same states before and after a row's stage 2."""
-    return trainer.agent.saturated_fraction(_stage1_states(trainer))
-
-
 class OtherStage1(RuntimeError):
     """A seed's cached stage 1 is not the run that its stored zero-shot result came from."""
 
@@ -444,24 +293,24 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             result["diagnostics_simple"] = diagnose(before, EVAL_SEED + 1, before.simple_id)
         if row == "zero-shot":
             trainer = Trainer.load(checkpoint, overrides=budget)
-            result["saturated_stage1"] = _saturated(trainer)
+            result["saturated_stage1"] = saturated_on_stage1_states(trainer)
             result.update(stage1_time)
             result["simple"] = evaluate(trainer.agent, trainer.simple_id, EPISODES, EVAL_SEED)
             result["curve"] = _curve(stage1, trainer.complex_id)
             result["unseen_actions"] = unseen_actions(trainer, EVAL_SEED + 2)
-            result["policy_actions"] = _policy_lookup(trainer, EVAL_SEED + 2)
+            result["policy_actions"] = policy_lookup(trainer, EVAL_SEED + 2)
         else:
             trainer = Trainer.load(checkpoint, run_dir=run_dir, overrides={**budget, **ROWS[row][1]})
             (run_dir / "config.json").write_text(trainer.config.to_json())
-            result["saturated_stage1"] = _saturated(trainer)
-            before = trainer.agent.greedy_actions(_stage1_states(trainer))
+            result["saturated_stage1"] = saturated_on_stage1_states(trainer)
+            before = trainer.agent.greedy_actions(stage1_states(trainer))
             clock = _Clock()
             trainer.finetune()
             result.update(clock.read())
             result["policy_change"] = policy_change(trainer, before)
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
-    result["saturated"] = _saturated(trainer)
+    result["saturated"] = saturated_on_stage1_states(trainer)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
     if row in PROBES:
         for key, env_id, probe_steps in _probes(trainer, row):
@@ -494,7 +343,7 @@ def _probes(trainer, row):
 
 def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
-    scenario's probe, the errors on exact returns, the reference ``_knn_over_observations``, the
+    scenario's probe, the errors on exact returns, the reference ``knn_over_observations``, the
     errors against the critic, the zero-shot row's long probes), recomputed from its cached
     checkpoint when that is here and is the run stored (the same learning curve): stage 1's for
     the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so

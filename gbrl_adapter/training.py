@@ -209,6 +209,11 @@ class Trainer:
         self.log.write(stage=self.stage, step=self.step, event="rebuild",
                        n_segments=self.approximator.n_segments)
 
+    @property
+    def ball_values(self):
+        """The critic's values Q(s, a) that the balls were built on, one per sample of D* they hold."""
+        return self._values
+
     def _reset(self, env):
         obs, _ = env.reset(seed=self.config.seed * EPISODE_SEED_STRIDE + self.episodes)
         self.episodes += 1

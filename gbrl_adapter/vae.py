@@ -15,7 +15,6 @@ the units of the state; raw delta (the paper) is the other choice.
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from .agents.base import as_tensor

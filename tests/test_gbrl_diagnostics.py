@@ -1,0 +1,73 @@
+"""gbrl_adapter.diagnostics: the probes and error measures that benchmarks/rl_transfer.py reports."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+from gbrl_adapter import Trainer
+from gbrl_adapter.diagnostics import (diagnose, episode_limit, exact_horizon, knn_over_observations,
+                                      policy_change, probe, r2, saturated_on_stage1_states,
+                                      stage1_states, unseen_actions)
+from granular_ball.regression import similarity_weights
+
+from test_gbrl_training import tiny
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    t = Trainer(tiny(pretrain_steps=800))
+    t.pretrain()
+    return t
+
+
+def test_r2_and_the_horizon_of_an_exact_return():
+    truth = np.array([1.0, 2.0, 3.0, 4.0])
+    assert r2(truth, truth) == 1.0 and r2(truth, np.full(4, truth.mean())) == 0.0
+    assert np.isnan(r2(np.ones(3), np.zeros(3)))
+    assert exact_horizon(0.99) == 299 and 0.99 ** 299 <= 0.05 < 0.99 ** 298
+
+
+def test_a_probe_holds_discounted_returns_of_whole_episodes(trainer):
+    obs, actions, rewards, returns, exact = probe(trainer, 600, 7, trainer.complex_id)
+    assert len(obs) == len(actions) == len(rewards) == len(returns) == len(exact) <= 600
+    gamma = trainer.config.gamma
+    # rows run through each episode from its end backwards: R_t = r_t + gamma R_{t+1}, and
+    # R = r at an episode's last step
+    chained = np.isclose(returns[1:], rewards[1:] + gamma * returns[:-1], rtol=1e-12)
+    last = np.isclose(returns, rewards, rtol=1e-12)
+    assert last[0] and np.all(chained | last[1:]) and chained.mean() > 0.9
+    uniform = probe(trainer, 300, 7, trainer.complex_id, uniform=True)[1]
+    assert np.all(np.abs(uniform) <= 1.0)
+
+
+def test_the_observation_knn_reference_is_eq_15_over_s(trainer):
+    obs = probe(trainer, 200, 3, trainer.complex_id)[0][:20]
+    r_hat, q_hat = knn_over_observations(trainer, obs)
+    n, k = trainer.stage1_size, trainer.config.n_neighbors
+    data = trainer.dstar.arrays()
+    dist = np.linalg.norm(data["obs"][:n][None, :, :] - obs[:, None, :], axis=2)
+    idx = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    weights = similarity_weights(np.take_along_axis(dist, idx, axis=1))
+    np.testing.assert_allclose(r_hat, (weights * data["rewards"][:n][idx]).sum(axis=1), rtol=1e-5)
+    values = np.asarray(trainer.ball_values[:n], np.float64).reshape(-1)
+    np.testing.assert_allclose(q_hat, (weights * values[idx]).sum(axis=1), rtol=1e-5)
+
+
+def test_diagnose_scores_every_scope_the_reference_and_the_critic(trainer):
+    out = diagnose(trainer, 11, steps=500)
+    assert set(out) >= {"ball", "cluster", "global", "obs_knn", "critic", "probe_transitions"}
+    for part in ("ball", "cluster", "global", "obs_knn"):
+        assert set(out[part]) >= {"r_hat_r2", "r_hat_mae", "q_hat_r2", "q_hat_bias", "q_hat_r2_critic"}
+        assert out[part]["r_hat_mae"] >= 0.0
+    unseen = unseen_actions(trainer, 11, steps=300)
+    assert unseen["transitions"] > 0 and np.isfinite(unseen["r_hat_mae"])
+
+
+def test_the_policy_measures_on_stage1_states(trainer):
+    states = stage1_states(trainer)
+    assert len(states) == trainer.stage1_size
+    before = trainer.agent.greedy_actions(states)
+    assert policy_change(trainer, before) == 0.0
+    assert policy_change(trainer, before + 0.5) == pytest.approx(0.5, rel=1e-6)
+    assert 0.0 <= saturated_on_stage1_states(trainer) <= 1.0
+    assert episode_limit("GridMaze-Small-v0") > 0
