@@ -10,13 +10,14 @@ from granular_ball.cluster import SCOPES
 
 from .agents import AGENTS
 from .approximator import REPRESENTATIONS, SEGMENTERS
+from .labels import VALUE_TIMINGS
 from .scenarios import SCENARIOS
 from .vae import VAE_REDUCTIONS
 
-VALUE_TIMINGS = ("collect", "update")   # when stage 2 labels a transition (the Trainer's loop)
-CHOICES = {  # every setting with a fixed set of values, taken from the module that owns it
-    "scenario": tuple(sorted(SCENARIOS)), "algo": tuple(sorted(AGENTS)), "segmenter": SEGMENTERS,
-    "scope": tuple(SCOPES), "value_timing": VALUE_TIMINGS, "representation": REPRESENTATIONS,
+CHOICES = {  # every setting with a fixed set of values, taken from the module that owns it; "algo"
+    # is the registry of backbones itself, so that one registered later is a choice too
+    "scenario": tuple(sorted(SCENARIOS)), "algo": AGENTS, "segmenter": SEGMENTERS,
+    "scope": tuple(SCOPES), "value_timing": tuple(VALUE_TIMINGS), "representation": REPRESENTATIONS,
     "vae_reduction": tuple(VAE_REDUCTIONS), "ball_capacity_mode": tuple(CAPACITY_MODES),
     "ball_merge": MERGE_RULES}
 AT_LEAST = {  # integer settings: the smallest allowed value
@@ -158,12 +159,7 @@ class Config:
             kwargs["actor_lr"] = self.actor_lr
         if self.critic_lr is not None:
             kwargs["critic_lr"] = self.critic_lr
-        if self.algo == "ppo":
-            kwargs["rollout_steps"] = self.rollout_steps
-        else:
-            kwargs["exploration_noise"] = self.exploration_noise
-            kwargs["preact_penalty"] = self.preact_penalty
-            kwargs["preact_limit"] = self.preact_limit
+        kwargs.update({name: getattr(self, name) for name in AGENTS[self.algo].settings})
         return kwargs
 
 

@@ -16,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .agents import AGENTS
+
 SCENARIOS = {
     "gridmaze": ("GridMaze-Small-v0", "GridMaze-Large-v0"),
     "pointmaze": ("PointMaze_Medium-v3", "PointMaze_Large-v3"),
@@ -177,8 +179,9 @@ def check_pair(simple, complex_, algo):
     if simple.action_space != complex_.action_space:
         raise ValueError(f"action spaces differ: {simple.action_space} vs {complex_.action_space}")
     _, discrete = action_spec(simple)
-    if discrete and algo != "ppo":
-        raise ValueError(f"{algo} needs a continuous (Box) action space; use --algo ppo for "
+    if discrete and not AGENTS[algo].discrete_actions:
+        able = " or ".join(name for name, agent in AGENTS.items() if agent.discrete_actions)
+        raise ValueError(f"{algo} needs a continuous (Box) action space; use --algo {able} for "
                          f"{simple.action_space}")
 
 

@@ -40,6 +40,7 @@ from .agents import AGENTS
 from .approximator import ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
 from .config import Config, with_predated
+from .labels import EnvironmentLabels, for_stage
 from .runfiles import prepare_run_dir, write_atomically, write_text
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
 from .vae import LatentEncoder
@@ -261,7 +262,7 @@ class Trainer:
         steps = self.config.pretrain_steps
         loop = self._on_policy if self.agent.on_policy else self._off_policy
         with self._saved_on_interrupt():
-            loop(self.simple_env, self.simple_id, steps, stage2=False, warmup=True)
+            loop(self.simple_env, self.simple_id, steps, EnvironmentLabels(), warmup=True)
         if self.run_dir is not None and self.step % self.config.checkpoint_every != 0:
             self.save()                  # the steps are kept if the build below is interrupted
         self._end_stage1()
@@ -285,11 +286,11 @@ class Trainer:
         loop = self._on_policy if self.agent.on_policy else self._off_policy
         if self.step == 0 and not self.config.finetune_reward:
             self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
+        reward_free = not self.config.finetune_reward
+        env = self.complex_env if reward_free else make_env(self.complex_id)
+        labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing)
         with self._saved_on_interrupt():
-            if self.config.finetune_reward:
-                loop(make_env(self.complex_id), self.complex_id, steps, stage2=False, warmup=False)
-            else:
-                loop(self.complex_env, self.complex_id, steps, stage2=True)
+            loop(env, self.complex_id, steps, labels)
         self.stage = "done"
         if self.run_dir is not None:
             self.save()
@@ -308,7 +309,7 @@ class Trainer:
         return tqdm(total=steps, initial=self.step, desc=self.stage, disable=not self.progress,
                     leave=False, mininterval=1.0)
 
-    def _off_policy(self, env, env_id, steps, stage2, warmup=False):
+    def _off_policy(self, env, env_id, steps, labels, warmup=False):
         c, agent = self.config, self.agent
         with self._bar(steps) as bar:
             while self.step < steps:
@@ -320,34 +321,18 @@ class Trainer:
                 else:
                     action = agent.act(obs, explore=True)
                 next_obs, reward, terminated, done = self._env_step(env, env_id, action)
-                next_value = 0.0
-                if stage2:
-                    reward = 0.0                  # HiddenReward already returned 0.0; D holds no reward
-                    if c.value_timing == "collect":
-                        r_hat, q_hat = self._label_transitions(obs[None], action[None], next_obs[None])
-                        reward, next_value = float(r_hat[0]), float(q_hat[0])
+                reward, next_value = labels.collected(self, obs, action, reward, next_obs)
                 self.replay.add(obs, action, reward, next_obs, terminated, next_value)
                 self._record_step(env_id, bar, obs, action, reward, next_obs, terminated, done)
                 if len(self.replay) >= c.batch_size and (not warmup or self.step >= c.learning_starts):
-                    info = agent.update(*self._batch(stage2))
+                    info = agent.update(*labels.batch(self, self.replay.sample(c.batch_size, self.rng)))
                     if done:
                         self.log.write(stage=self.stage, step=self.step, event="update",
                                        critic_loss=info["critic_loss"])
-                self._schedule(stage2)
+                self._schedule(labels)
                 self._periodic(steps)
 
-    def _batch(self, stage2):
-        c = self.config
-        batch = self.replay.sample(c.batch_size, self.rng)
-        if not stage2:
-            return batch, None
-        if c.value_timing == "collect":
-            return batch, batch["next_values"]
-        r_hat, q_hat = self._label_transitions(batch["obs"], batch["actions"], batch["next_obs"])
-        batch["rewards"] = r_hat.astype(np.float32)
-        return batch, q_hat
-
-    def _label_transitions(self, obs, actions, next_obs):
+    def label_transitions(self, obs, actions, next_obs):
         """r_hat at (s, a) and Q_hat at (s', pi'(s')) (Eq. 3, 15), in one look-up."""
         n = len(obs)
         nxt = self.agent.target_actions(next_obs).reshape(n, -1)
@@ -359,23 +344,23 @@ class Trainer:
         data = self.replay.arrays()
         for start in range(0, self.replay.size, chunk):
             part = slice(start, start + chunk)
-            r_hat, q_hat = self._label_transitions(data["obs"][part], data["actions"][part],
-                                                   data["next_obs"][part])
+            r_hat, q_hat = self.label_transitions(data["obs"][part], data["actions"][part],
+                                                  data["next_obs"][part])
             data["rewards"][part], data["next_values"][part] = r_hat, q_hat
 
-    def _schedule(self, stage2):
+    def _schedule(self, labels):
+        """Stage 1's VAE updates; the reward-free stage 2's rebuilds of the VAE and the balls."""
         c = self.config
-        if not stage2 and self.step % c.vae_every == 0 and self.stage == "pretrain":
+        if self.stage == "pretrain" and self.step % c.vae_every == 0:
             self.train_vae()
-        if stage2 and self.step % c.rebuild_every == 0:
+        if labels.from_balls and self.step % c.rebuild_every == 0:
             if c.refresh_values:
                 self.label_new_samples()
             self.train_vae()
             self.build_balls()
-            if c.value_timing == "collect":
-                self.relabel_replay()
+            labels.rebuilt(self)
 
-    def _on_policy(self, env, env_id, steps, stage2, warmup=False):
+    def _on_policy(self, env, env_id, steps, labels, warmup=False):
         agent = self.agent
         with self._bar(steps) as bar:
             while self.step < steps:
@@ -388,23 +373,21 @@ class Trainer:
                     obs = self._obs
                     action, log_prob = agent.sample(obs)
                     next_obs, reward, terminated, done = self._env_step(env, env_id, action)
-                    reward = 0.0 if stage2 else reward
+                    reward, _ = labels.collected(self, obs, action, reward, next_obs)
                     for key, value in zip(rollout, (obs, action, log_prob, reward, next_obs,
                                                     float(terminated), float(done))):
                         rollout[key].append(value)
                     self._record_step(env_id, bar, obs, action, reward, next_obs, terminated, done)
-                    self._schedule(stage2)
+                    self._schedule(labels)
                     self._periodic(steps)
                 rollout = {k: np.asarray(v, dtype=np.float32) for k, v in rollout.items()}
                 rollout["episode_end"][-1] = 1.0   # the trace stops at the rollout's end
-                value_hat = None
-                if stage2:
-                    rollout["rewards"], value_hat = self._label_rollout(rollout)
+                rollout["rewards"], value_hat = labels.rollout(self, rollout)
                 info = agent.update(rollout, value_hat)
                 self.log.write(stage=self.stage, step=self.step, event="update",
                                critic_loss=info.get("critic_loss"))
 
-    def _label_rollout(self, rollout):
+    def label_rollout(self, rollout):
         """PPO's stage 2 labels, in one look-up: r_hat(s_t, a_t) and the pair (V_hat(s_t),
         V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3."""
         obs, nxt = rollout["obs"], rollout["next_obs"]

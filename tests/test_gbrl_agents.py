@@ -6,6 +6,7 @@ import pytest
 torch = pytest.importorskip("torch")
 from gbrl_adapter import Config, Trainer, evaluate
 from gbrl_adapter.agents import AGENTS
+from gbrl_adapter.agents.base import Agent
 
 SOLVE_STEPS = {"ddpg": 2000, "td3": 2000, "ppo": 8192}
 
@@ -188,3 +189,71 @@ def test_ppo_anchor_is_a_kl_penalty_to_the_anchored_policy():
         after = torch.softmax(agent.actor(torch.as_tensor(obs)), 1).detach()
         moved[weight] = float((after - start).abs().sum(1).mean())
     assert moved[0.0] > 3 * moved[50.0], moved
+
+
+class ToyAgent(Agent):
+    """The smallest backbone the loops take: a linear policy, a linear critic, one optimiser."""
+
+    settings = ("exploration_noise",)
+
+    def __init__(self, obs_dim, action_dim, *, hidden, gamma, seed, device, exploration_noise,
+                 actor_lr=1e-3, critic_lr=1e-3):
+        super().__init__(obs_dim, action_dim, False, seed, device)
+        self.gamma, self.noise = gamma, exploration_noise
+        self.actor = torch.nn.Sequential(torch.nn.Linear(obs_dim, action_dim), torch.nn.Tanh())
+        self.critic = torch.nn.Linear(obs_dim + action_dim, 1)
+        self.opt = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=critic_lr)
+
+    def modules(self):
+        return {"actor": self.actor, "critic": self.critic, "opt": self.opt}
+
+    @torch.no_grad()
+    def greedy_actions(self, obs):
+        return self.actor(torch.as_tensor(np.asarray(obs, np.float32))).numpy()
+
+    target_actions = greedy_actions
+
+    def act(self, obs, explore=False):
+        action = self.greedy_actions(np.asarray(obs)[None])[0]
+        if explore:
+            action = action + self.rng.normal(0.0, self.noise, size=action.shape)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _q(self, obs, actions):
+        return self.critic(torch.cat([obs, actions], 1)).squeeze(1)
+
+    @torch.no_grad()
+    def value(self, obs, actions):
+        return self._q(torch.as_tensor(np.asarray(obs, np.float32)),
+                       torch.as_tensor(np.asarray(actions, np.float32))).numpy()
+
+    def update(self, batch, next_values=None):
+        obs, actions, next_obs = (torch.as_tensor(batch[k]) for k in ("obs", "actions", "next_obs"))
+        with torch.no_grad():
+            nxt = (self._q(next_obs, self.actor(next_obs)) if next_values is None
+                   else torch.as_tensor(np.asarray(next_values, np.float32)))
+            target = torch.as_tensor(batch["rewards"]) + self.gamma * (1 - torch.as_tensor(batch["terminated"])) * nxt
+        critic_loss = ((self._q(obs, actions) - target) ** 2).mean()
+        loss = critic_loss - self._q(obs, self.actor(obs)).mean()
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        return {"critic_loss": critic_loss.item()}
+
+
+def test_a_new_backbone_is_one_class_and_one_registry_line(monkeypatch, tmp_path):
+    from gbrl_adapter.cli import main
+
+    monkeypatch.setitem(AGENTS, "toy", ToyAgent)                 # the registry line
+    trainer = Trainer(Config(algo="toy", hidden=(8,), pretrain_steps=400, finetune_steps=300,
+                             learning_starts=100, batch_size=32, vae_hidden=32, vae_every=200,
+                             vae_steps=10, rebuild_every=150, eval_every=10**9, eval_episodes=1),
+                      run_dir=tmp_path / "run")
+    trainer.pretrain()
+    trainer.finetune()
+    assert trainer.stage == "done" and trainer.approximator.n_segments >= 1
+    again = Trainer.load(tmp_path / "run" / "checkpoint.pt")
+    assert isinstance(again.agent, ToyAgent)
+    assert main(["run", "--algo", "toy", "--run-dir", str(tmp_path / "cli"), "--pretrain-steps", "300",
+                 "--finetune-steps", "200", "--learning-starts", "100", "--batch-size", "32",
+                 "--eval-episodes", "1", "--vae-hidden", "32", "--vae-steps", "10", "--no-progress"]) == 0

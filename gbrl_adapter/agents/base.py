@@ -37,7 +37,10 @@ class Agent:
     generators, so that a loaded agent continues exactly as the saved one would have.
     """
 
-    on_policy = False
+    on_policy = False           # True: the loops hand it rollouts (``sample``), not minibatches of D
+    discrete_actions = False    # True: it acts in a Discrete space too (the constructor's ``discrete``)
+    settings = ()               # the Config settings its constructor takes beyond hidden, gamma,
+                                # seed, device and the learning rates
 
     def __init__(self, obs_dim, action_dim, discrete, seed, device):
         self.obs_dim, self.action_dim, self.discrete = int(obs_dim), int(action_dim), bool(discrete)

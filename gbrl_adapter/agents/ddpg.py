@@ -24,6 +24,8 @@ class DDPG(Agent):
     actor's gradient vanishes, so no later fine-tuning can move it. 0 is plain DPG (Eq. 4).
     """
 
+    settings = ("exploration_noise", "preact_penalty", "preact_limit")
+
     def __init__(self, obs_dim, action_dim, *, hidden=(256, 128), actor_lr=1e-4, critic_lr=1e-3,
                  gamma=0.99, tau=0.005, exploration_noise=0.1, preact_penalty=0.0, preact_limit=0.0,
                  seed=0, device="cpu"):

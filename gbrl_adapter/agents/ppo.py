@@ -19,6 +19,9 @@ class PPO(Agent):
 
     on_policy = True
 
+    settings = ("rollout_steps",)
+    discrete_actions = True
+
     def __init__(self, obs_dim, action_dim, *, discrete=False, hidden=(256, 128), actor_lr=1e-4,
                  critic_lr=1e-3, gamma=0.99, gae_lambda=0.95, clip_range=0.2, epochs=10,
                  minibatch_size=64, rollout_steps=1024, entropy_coef=0.0, init_log_std=-0.5,
