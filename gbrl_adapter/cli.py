@@ -12,6 +12,7 @@ import signal
 import sys
 from pathlib import Path
 
+from .agents import AGENTS
 from .config import CHOICES, Config, ConfigError
 from .runfiles import write_text
 from .scenarios import check_pair, make_env
@@ -164,7 +165,18 @@ def _trainer(args, finished, need_stage1=False):
     if checkpoint.exists():
         raise ValueError(f"{run_dir} already holds a checkpoint: pass --resume to continue it, "
                          f"or choose another --run-dir")
+    _check_applies(given, config.algo)
     return Trainer(config, run_dir=run_dir, progress=progress)
+
+
+def _check_applies(given, algo):
+    """Refuse a backbone's own setting given for another backbone (a loaded checkpoint refuses
+    any change of it already)."""
+    for name in given:
+        owners = [other for other, agent in AGENTS.items() if name in agent.settings]
+        if owners and algo not in owners:
+            raise ValueError(f"--{name.replace('_', '-')} applies to --algo {' or '.join(owners)}, "
+                             f"not {algo}")
 
 
 def _evaluate_both(trainer, episodes, label):

@@ -107,6 +107,8 @@ BAD_SETTINGS = [
     (["--hidden", "64", "0"], "--hidden 64 0: must be one or more integer widths >= 1"),
     (["--device", "cuda:99"], "device='cuda:99': CUDA is not available"),
     (["--simple-env", "foo:Bar-v0"], "cannot make environment 'foo:Bar-v0'"),
+    (["--algo", "ppo", "--exploration-noise", "0.3"], "--exploration-noise applies to --algo ddpg or td3, not ppo"),
+    (["--rollout-steps", "512"], "--rollout-steps applies to --algo ppo, not td3"),
 ]
 
 
