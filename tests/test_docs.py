@@ -11,7 +11,7 @@ def test_the_docs_build_without_warnings(tmp_path):
     done = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
                            str(DOCS), str(tmp_path / "html")], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    for page in ("index", "clustering", "gbrl", "granular-balls", "gbrl-stage2", "api", "results"):
+    for page in ("index", "clustering", "gbrl", "method", "granular-balls", "gbrl-stage2", "api", "results"):
         assert (tmp_path / "html" / f"{page}.html").is_file(), page
     api = (tmp_path / "html" / "api.html").read_text()
     assert "GranularBallClustering" in api and "kneighbors" in api and "Trainer" in api
