@@ -87,6 +87,7 @@ from granular_ball.cluster import SCOPES
 HERE = Path(__file__).resolve().parent
 CONTROL_ENV = "GridMaze-Small-v0"
 CONTROL = {"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "eval_every": 500}
+CONTROL_LARGE = {"simple_env": "GridMaze-Large-v0", "complex_env": "GridMaze-Large-v0"}
 PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budgets scaled to 2 CPU cores
     "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, (20_000, 20_000)),
     "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, (30_000, 30_000)),
@@ -105,12 +106,13 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # PPO (1024-step rollouts) succeeds about half the time after 3 updates, always after 4
     "control-ppo": ({**CONTROL, "algo": "ppo"}, (3_072, 8_192)),
     "keep-ppo": ({**CONTROL, "algo": "ppo"}, (8_192, 8_192)),
-    # a TD3 control with headroom: in GridMaze-Large, 20k steps with the reward after a 10k stage 1
+    # controls with headroom: in GridMaze-Large, 20k steps with the reward after a 10k stage 1
     # still raise success (benchmarks/actor_saturation.py), where GridMaze-Small is solved at once
-    "control-large-td3": ({"simple_env": "GridMaze-Large-v0", "complex_env": "GridMaze-Large-v0",
-                           "algo": "td3"}, (10_000, 20_000)),
+    "control-large-td3": ({**CONTROL_LARGE, "algo": "td3"}, (10_000, 20_000)),
+    "control-large-ddpg": ({**CONTROL_LARGE, "algo": "ddpg"}, (10_000, 20_000)),
 }
-CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo", "control-large-td3")
+CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo", "control-large-td3",
+            "control-large-ddpg")
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
