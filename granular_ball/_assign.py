@@ -38,21 +38,19 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth):
 
 
 @njit(cache=True, nogil=True)
-def scoped_kneighbors(
-    Q, start, stop, query_ball, dist, idx, scope, left, right, t_center, t_bound, t_ball,
-    t_cluster, ball_labels, cluster_sizes, offsets, Xs, order, identical, depth,
-):
+def scoped_kneighbors(Q, start, stop, query_ball, dist, idx, scope, tree, ball_labels,
+                      cluster_sizes, depth):
     """For rows ``start:stop`` of ``Q``: the k nearest training rows within the query's ball, its
     cluster, or all rows (k = ``dist.shape[1]``).
 
     ``query_ball`` holds each query's ball (Eq. 16, ``assign_balls``; for the global scope any
     valid ball id, since its search does not depend on it); the rows are searched in
-    the split tree (``left`` ... ``order``, of depth ``depth``), a ball of one repeated row
-    (``identical``) in O(k). The scope widens when it holds
+    the split tree (``_tree.RowTree``, of depth ``depth``), a ball of one repeated row in O(k). The scope widens when it holds
     fewer than k rows: ball -> the ball's cluster -> all rows, so every query gets k neighbours
     (k <= n).
     Writes distances ascending to ``dist`` and original row indices to ``idx``.
     """
+    offsets, points, order, identical = tree.offsets, tree.points, tree.order, tree.identical
     k = dist.shape[1]
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
@@ -67,13 +65,10 @@ def scoped_kneighbors(
             best_i[j] = _NO_ROW
         lab = ball_labels[b]
         if scope == SCOPE_BALL and offsets[b + 1] - offsets[b] >= k:
-            scan_rows(q, Xs, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
+            scan_rows(q, points, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
         else:
             target = lab if scope != SCOPE_GLOBAL and cluster_sizes[lab] >= k else -1
-            knn_in_cluster(
-                q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs,
-                order, identical, best_d, best_i, stack, keys,
-            )
+            knn_in_cluster(q, target, tree, best_d, best_i, stack, keys)
         for j in range(k):        # not dist[i] = best_d: a row copy is slow to compile
             dist[i, j] = best_d[j]
             idx[i, j] = best_i[j]

@@ -8,8 +8,16 @@ centres below a node) as its ``t_bound``; a search for rows passes ``bound``. Di
 Euclidean, computed in float64.
 """
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
+
+# The split tree as a ball tree over the rows, one argument for the row searches (a namedtuple
+# of arrays, which Numba types field by field): children, node spheres (``center``, ``bound``),
+# each leaf's ball, each node's common cluster (-1: several), and the balls' rows in ball order
+# (``offsets``, ``points``, ``order``, ``identical``; ``GranularBalls``).
+RowTree = namedtuple("RowTree", "left right center bound ball cluster offsets points order identical")
 
 
 @njit(cache=True)
@@ -155,15 +163,16 @@ def identical_balls(points, order, offsets):
 
 
 @njit(cache=True)
-def knn_in_cluster(
-    q, target, left, right, t_center, t_bound, t_ball, t_cluster, offsets, Xs, order,
-    identical, best_d, best_i, stack, keys,
-):
-    """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1).
+def knn_in_cluster(q, target, tree, best_d, best_i, stack, keys):
+    """k nearest rows among the balls of cluster ``target`` (all balls when ``target`` is -1),
+    searched in ``tree`` (``RowTree``).
 
     Depth first; a node goes on the stack with its sphere's distance to q in ``keys`` (computed
     once, when its parent is opened), the nearer of two siblings on top.
     """
+    left, right, t_center, t_bound, t_ball, t_cluster = (tree.left, tree.right, tree.center,
+                                                         tree.bound, tree.ball, tree.cluster)
+    offsets, points, order, identical = tree.offsets, tree.points, tree.order, tree.identical
     k = best_d.shape[0]
     top = 0
     stack[0] = 0
@@ -177,7 +186,7 @@ def knn_in_cluster(
             continue
         if left[t] < 0:
             b = t_ball[t]
-            scan_rows(q, Xs, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
+            scan_rows(q, points, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
             continue
         a = left[t]
         c = right[t]

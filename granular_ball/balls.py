@@ -115,6 +115,12 @@ class GranularBalls:
         """Number of clusters after the merge."""
         return self.cluster_sizes.shape[0]
 
+    def row_tree(self):
+        """The split tree and the rows as one argument for the row searches (``_tree.RowTree``)."""
+        return _tree.RowTree(self.tree_left, self.tree_right, self.tree_center, self.tree_bound,
+                             self.tree_ball, self.tree_cluster, self.offsets, self.points,
+                             self.order, self.identical)
+
     def members(self, ball):
         """Input row indices of the rows in ``ball``."""
         return self.order[self.offsets[ball]:self.offsets[ball + 1]]

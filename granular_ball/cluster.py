@@ -251,8 +251,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         # The global scope needs no query's ball (Eq. 16): the search is skipped, not ignored.
         query_ball = (np.zeros(n_q, dtype=np.int64) if scope == "global"
                       else self._predict_ball(X))
+        tree = b.row_tree()
         run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
-            X, start, stop, query_ball, dist, idx, SCOPES[scope], b.tree_left, b.tree_right,
-            b.tree_center, b.tree_bound, b.tree_ball, b.tree_cluster, b.ball_labels,
-            b.cluster_sizes, b.offsets, b.points, b.order, b.identical, b.tree_depth), min_rows=1024)
+            X, start, stop, query_ball, dist, idx, SCOPES[scope], tree, b.ball_labels,
+            b.cluster_sizes, b.tree_depth), min_rows=1024)
         return dist, idx
