@@ -2,7 +2,8 @@
 rules) against K-means with the true k, DBSCAN with its defaults on standardised data, DBSCAN with
 the eps from a grid that scores best against the true labels (oracle-tuned: it sees the labels,
 no other row does), and HDBSCAN with its defaults, on the quality suite (benchmarks/datasets.py);
-then how GB's mean ARI moves with its two size parameters.
+then how GB's mean ARI moves with its two size parameters, and GB given the true number of
+clusters (``n_clusters``) against the clusterers that take one.
 
     python benchmarks/quality.py             # tables into benchmarks/RESULTS.md, and printed
     python benchmarks/quality.py --no-write  # printed only
@@ -14,7 +15,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from sklearn.cluster import DBSCAN, HDBSCAN, KMeans
+from sklearn.cluster import DBSCAN, HDBSCAN, AgglomerativeClustering, Birch, KMeans
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 from sklearn.preprocessing import StandardScaler
 
@@ -45,6 +46,13 @@ METHODS = {
     "DBSCAN (oracle-tuned eps)": dbscan_oracle,
     "HDBSCAN (defaults)": lambda X, y: HDBSCAN(copy=True).fit_predict(X),
 }
+GIVEN_K = {  # the clusterers given the true number of clusters k
+    "GB (n_clusters=k)": lambda X, k: GranularBallClustering(n_clusters=k).fit_predict(X),
+    "KMeans": lambda X, k: KMeans(k, n_init=10, random_state=0).fit_predict(X),
+    "Agglomerative (ward)": lambda X, k: AgglomerativeClustering(k, linkage="ward").fit_predict(X),
+    "Agglomerative (single)": lambda X, k: AgglomerativeClustering(k, linkage="single").fit_predict(X),
+    "Birch": lambda X, k: Birch(n_clusters=k).fit_predict(X),
+}
 SENSITIVITY = {"min_capacity": [5, 10, 20], "min_cluster_size": [None, 10, 20, 30, 50, 100]}
 
 
@@ -70,6 +78,14 @@ def score_tables(suite):
     return [_score_table(f"**{title}**", suite, names, labels, score)
             for title, score in (("Adjusted Rand index", adjusted_rand_score),
                                  ("Normalised mutual information", normalized_mutual_info_score))]
+
+
+def given_k_table(suite):
+    """ARI of the clusterers given the true k, on the quality suite."""
+    names = list(GIVEN_K)
+    labels = {(data, m): GIVEN_K[m](X, len(np.unique(y))) for data, X, y in suite for m in names}
+    return _score_table("**Given the true number of clusters k: ARI**", suite, names, labels,
+                        adjusted_rand_score)
 
 
 def held_out_table(suite):
@@ -101,7 +117,8 @@ def main():
     args = parser.parse_args()
     warnings.simplefilter("ignore", FutureWarning)
     suite = quality_suite()
-    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out_suite())])
+    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out_suite()),
+                                                given_k_table(suite)])
     print(text)
     if not args.no_write:
         replace_section("quality", "Clustering quality: `python benchmarks/quality.py`", text)

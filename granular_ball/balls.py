@@ -1,5 +1,6 @@
 """GranularBalls: the fitted structure as plain arrays, and the functions that build it."""
 
+import heapq
 from functools import cached_property
 
 import numpy as np
@@ -319,14 +320,15 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
 
 
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
-                     graph_eps=GRAPH_EPS):
+                     graph_eps=GRAPH_EPS, n_clusters=None):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
     weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
     least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
-    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact)."""
+    nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact).
+    With ``n_clusters``, the same hierarchy cut into exactly that many (``cut_hierarchy``)."""
     m = balls.n_balls
     k = min(int(n_neighbors), m - 1)
-    if k == 0:
+    if k == 0 or n_clusters == 1:
         return np.zeros(m, dtype=np.int64)
     dist, idx = nearest_centres(balls, k, eps=graph_eps)
     core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
@@ -340,15 +342,89 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         start, edge_hi, weight, by_weight, balls.sizes)
     del start, edge_hi, weight, by_weight
-    labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
-                                     scale * 1e-12)
+    if n_clusters is None:
+        labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
+                                         scale * 1e-12)
+    else:
+        labels = cut_hierarchy(left, right, height, mass, m, int(n_clusters), int(min_cluster_size))
     labels = _density.attach_noise(labels, ea, eb)
+    if n_clusters is not None:
+        labels = _nearest_cluster(balls.centers, labels, int(n_clusters))
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
+def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):
+    """``n_clusters`` clusters of balls from the single-linkage hierarchy (``_density``): -1 for
+    the balls left as noise.
+
+    The rule: the trees of the spanning forest that hold ``min_cluster_size`` rows start as
+    clusters (the heaviest ``n_clusters`` of them when there are more). Then, while there are
+    fewer than ``n_clusters``, the cluster whose top merge is the highest is opened: where both
+    sides hold ``min_cluster_size`` rows they become two clusters; a smaller side falls out as
+    noise and the larger one stays the cluster (HDBSCAN's condensed tree, opened from the top
+    down). When no cluster can be opened so, the rule starts again with half the
+    ``min_cluster_size``, down to one row.
+    """
+    n_nodes = m + left.shape[0]
+    has_parent = np.zeros(n_nodes, dtype=bool)
+    has_parent[left], has_parent[right] = True, True
+    roots = np.flatnonzero(~has_parent)
+    labels = np.full(m, -1, dtype=np.int64)
+    floors = sorted({max(min_cluster_size >> i, 1) for i in range(64)}, reverse=True)
+    for floor in floors:
+        big = [int(t) for t in roots[np.argsort(-mass[roots], kind="stable")] if mass[t] >= floor]
+        clusters = big[:n_clusters]
+        heap = [(-height[t - m], t) for t in clusters if t >= m]
+        heapq.heapify(heap)
+        final = [t for t in clusters if t < m]
+        while heap and len(heap) + len(final) < n_clusters:
+            _, t = heapq.heappop(heap)
+            lo, hi = int(left[t - m]), int(right[t - m])
+            keep = [c for c in (lo, hi) if mass[c] >= floor]
+            if not keep:                   # neither side is a cluster: t stays one, unopened
+                final.append(t)
+            for c in keep:
+                if c >= m:
+                    heapq.heappush(heap, (-height[c - m], c))
+                else:
+                    final.append(c)
+        if len(heap) + len(final) == n_clusters or floor == 1:
+            break
+    for label, t in enumerate(sorted([t for _, t in heap] + final)):
+        labels[_balls_below(t, left, right, m)] = label
+    return labels
+
+
+def _balls_below(t, left, right, m):
+    """The balls (leaves) below node ``t`` of the hierarchy."""
+    out, stack = [], [t]
+    while stack:
+        t = stack.pop()
+        if t < m:
+            out.append(t)
+        else:
+            stack += [int(left[t - m]), int(right[t - m])]
+    return np.array(out, dtype=np.int64)
+
+
+def _nearest_cluster(centers, labels, n_clusters):
+    """Balls whose label is ``n_clusters`` or more (trees of the spanning forest that held no
+    cluster) take the label of the nearest ball centre below ``n_clusters``."""
+    stray = labels >= n_clusters
+    if not stray.any():
+        return labels
+    from scipy.spatial import cKDTree
+
+    kept = np.flatnonzero(~stray)
+    _, nearest = cKDTree(centers[kept]).query(centers[stray])
+    labels = labels.copy()
+    labels[stray] = labels[kept[nearest]]
+    return labels
+
+
 def merge_balls(balls, rule, min_samples, min_cluster_size, graph_neighbors=GRAPH_NEIGHBORS,
-                graph_eps=GRAPH_EPS):
+                graph_eps=GRAPH_EPS, n_clusters=None):
     """Cluster of each ball by a rule of ``MERGE_RULES``: "paper" and "extent" are Eq. 14 (the
     others' arguments unused), "density" is ``merge_by_density``."""
     if rule == "paper":
@@ -356,7 +432,8 @@ def merge_balls(balls, rule, min_samples, min_cluster_size, graph_neighbors=GRAP
     if rule == "extent":
         return merge_overlapping(balls, extent_scale(balls.centers.shape[1]))
     if rule == "density":
-        return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps)
+        return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps,
+                                n_clusters)
     raise ValueError(f"merge rule must be one of {', '.join(MERGE_RULES)}, got {rule!r}")
 
 

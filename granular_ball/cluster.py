@@ -80,6 +80,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         many nearest ball centres, the graph the hierarchy is built on. The quality suite's
         mean ARI is the same for every value from 6 to 15, and a smaller graph is faster;
         1 leaves most balls unlinked (131 clusters where 8 find 4).
+    n_clusters : int or None, default=None
+        None finds the number of clusters (the excess of mass). An int cuts the density merge's
+        hierarchy into exactly that many clusters, opening its highest merges first
+        (``balls.cut_hierarchy``); a part of the ball graph that holds no cluster joins the
+        cluster of its nearest ball. Needs ``merge="density"`` and at most as many clusters as
+        balls.
     graph_eps : float, default=0.5
         Under ``merge="density"``: the listed centres are (1 + graph_eps)-approximate nearest
         ones, the r-th at most 1 + graph_eps times as far as the exact r-th; 0 lists the exact
@@ -126,11 +132,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "min_cluster_size": [Interval(Integral, 1, None, closed="left"), None],
         "graph_neighbors": [Interval(Integral, 1, None, closed="left")],
         "graph_eps": [Interval(Real, 0, None, closed="left")],
+        "n_clusters": [Interval(Integral, 1, None, closed="left"), None],
     }
 
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
-                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS):
+                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
@@ -139,6 +146,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.min_cluster_size = min_cluster_size
         self.graph_neighbors = graph_neighbors
         self.graph_eps = graph_eps
+        self.n_clusters = n_clusters
 
     def fit(self, X, y=None):
         """Split ``X`` into granular balls and merge them into clusters.
@@ -154,6 +162,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self : GranularBallClustering
         """
         self._validate_params()
+        if self.n_clusters is not None and self.merge != "density":
+            raise ValueError(f"n_clusters cuts the density merge's hierarchy: it needs "
+                             f"merge='density', got merge={self.merge!r}.")
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
         self.scale_exponent_ = safe_exponent(X)
         X = scaled(X, self.scale_exponent_)
@@ -162,8 +173,11 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.min_cluster_size_ = (
             default_min_cluster_size(X.shape[0], self.min_capacity)
             if self.min_cluster_size is None else self.min_cluster_size)
+        if self.n_clusters is not None and self.n_clusters > balls.n_balls:
+            raise ValueError(f"n_clusters={self.n_clusters} is more than the {balls.n_balls} balls "
+                             "of this data; lower min_capacity or n_clusters.")
         balls.set_labels(merge_balls(balls, self.merge, self.min_capacity, self.min_cluster_size_,
-                                     self.graph_neighbors, float(self.graph_eps)))
+                                     self.graph_neighbors, float(self.graph_eps), self.n_clusters))
         self.balls_ = balls
         self.labels_ = balls.row_labels()
         self.n_clusters_ = balls.n_clusters

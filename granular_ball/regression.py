@@ -72,7 +72,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     _parameter_constraints = {
         "n_neighbors": [Interval(Integral, 1, None, closed="left")],
         "scope": [StrOptions(set(SCOPES))],
-        **GranularBallClustering._parameter_constraints,
+        **{name: rule for name, rule in GranularBallClustering._parameter_constraints.items()
+           if name != "n_clusters"},
     }
 
     def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",
@@ -105,7 +106,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         X, y = validate_data(self, X, y, dtype=[np.float64, np.float32], order="C",
                              multi_output=True, y_numeric=True)
         self.clusterer_ = GranularBallClustering(
-            **{name: getattr(self, name) for name in GranularBallClustering._parameter_constraints}
+            **{name: getattr(self, name) for name in GranularBallClustering._parameter_constraints
+               if name in self._parameter_constraints}
         ).fit(X)
         self._y = np.asarray(y, dtype=np.float64)
         return self
