@@ -25,6 +25,8 @@ pairwise test that the leaves apply. The walks take the balls in ``workers`` int
 (one per thread, numba kernels that release the GIL); the result does not depend on how many.
 """
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
@@ -33,10 +35,15 @@ from ._tree import _dist
 
 _SLACK = 1e-9
 
+# The split tree over the ball centres, one argument for the walks (a namedtuple of arrays):
+# children, spheres around the centres below each node (``center``, ``bound``), the smallest and
+# largest radius below it, the ball ids below it (``first:stop``), each leaf's ball, and the
+# balls' centres and radii (each radius read as Eq. 14's u, times the merge's scale).
+CentreTree = namedtuple("CentreTree", "left right center bound min_u max_u first stop ball centers radii")
+
 
 @njit(cache=True, nogil=True)
-def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u, stop, t_ball,
-                 b_center, b_radius, depth):
+def overlap_walk(part, workers, tree, depth):
     """Balls ``part, part + workers, ...``: join the overlapping pairs (gap < 0) that each forms
     with balls of larger id.
 
@@ -46,8 +53,11 @@ def overlap_walk(part, workers, left, right, t_center, t_bound, t_min_u, t_max_u
     for its ball). The walk carries a used node down to its descendants and skips a subtree
     that is already in ball i's component: no pair in it can change the components. Marking
     the nodes whose children already share a component lets later balls skip the subtrees that
-    earlier ones joined piece by piece, with the same components.
+    earlier ones joined piece by piece, with the same components. ``tree``: ``CentreTree``.
     """
+    left, right, t_center, t_bound, t_ball = tree.left, tree.right, tree.center, tree.bound, tree.ball
+    t_min_u, t_max_u, stop = tree.min_u, tree.max_u, tree.stop
+    b_center, b_radius = tree.centers, tree.radii
     m = b_center.shape[0]
     n_nodes = left.shape[0]
     parent = np.arange(m + n_nodes)
@@ -110,12 +120,14 @@ def _whole(left, used, t_ball, m, t):
 
 
 @njit(cache=True, nogil=True)
-def near_walk(part, workers, left, right, t_center, t_bound, t_max_u, stop, t_ball, t_comp, comp,
-              b_center, b_radius, depth):
+def near_walk(part, workers, tree, t_comp, comp, depth):
     """Balls ``part, part + workers, ...``: the pairs (i, j), j > i, in different components
     ``comp`` with 0 <= gap < min(u_i, u_j), the only pairs x can still join. ``t_comp[t]`` is
     the component all balls below node t share (-1 if they differ); such a subtree in ball i's
     component is skipped. Returns the pairs (K, 2)."""
+    left, right, t_center, t_bound, t_ball = tree.left, tree.right, tree.center, tree.bound, tree.ball
+    t_max_u, stop = tree.max_u, tree.stop
+    b_center, b_radius = tree.centers, tree.radii
     cand = np.empty((16, 2), dtype=np.int64)
     n_cand = 0
     stack = np.empty(depth + 2, dtype=np.int64)
@@ -175,12 +187,14 @@ def unite(forests, used, left, right, t_ball, m):
 
 
 @njit(cache=True, nogil=True)
-def count_walk(balls, left, right, t_center, t_bound, t_min_u, t_max_u, first, stop, t_ball,
-               b_center, b_radius, depth):
+def count_walk(balls, tree, depth):
     """x of Eq. 14 for each ball in ``balls``: the number of other balls it overlaps, at least 1.
 
     ``first[t]:stop[t]`` are the ids of the balls below node t (contiguous, children in order).
     """
+    left, right, t_center, t_bound, t_ball = tree.left, tree.right, tree.center, tree.bound, tree.ball
+    t_min_u, t_max_u, first, stop = tree.min_u, tree.max_u, tree.first, tree.stop
+    b_center, b_radius = tree.centers, tree.radii
     x = np.empty(balls.shape[0], dtype=np.int64)
     stack = np.empty(depth + 2, dtype=np.int64)
     for p in range(balls.shape[0]):

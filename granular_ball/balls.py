@@ -242,22 +242,20 @@ def merge_overlapping(balls, radius_scale=1.0, workers=None):
     min_u = _tree.subtree_min(b.tree_left, b.tree_right, b._on_leaves(radii, np.inf))
     max_u = b.tree_max_u * radius_scale
     first, stop = _tree.subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
-    tree = (b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, min_u, max_u)
-    parts = run_parts(workers, lambda w: _merge.overlap_walk(
-        w, workers, *tree, stop, b.tree_ball, b.centers, radii, b.tree_depth))
+    tree = _merge.CentreTree(b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, min_u,
+                             max_u, first, stop, b.tree_ball, b.centers, radii)
+    parts = run_parts(workers, lambda w: _merge.overlap_walk(w, workers, tree, b.tree_depth))
     parent = _merge.unite(np.stack([p[0] for p in parts]), np.logical_or.reduce([p[1] for p in parts]),
                           b.tree_left, b.tree_right, b.tree_ball, b.n_balls)
     comp = _merge.component_labels(parent, b.n_balls)
     t_comp = _tree.subtree_common(b.tree_left, b.tree_right, b._on_leaves(comp, -1))
     cand = np.concatenate(run_parts(workers, lambda w: _merge.near_walk(
-        w, workers, b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, max_u, stop,
-        b.tree_ball, t_comp, comp, b.centers, radii, b.tree_depth)))
+        w, workers, tree, t_comp, comp, b.tree_depth)))
     if cand.shape[0] == 0:
         return comp
     need = np.unique(cand)
     chunks = [np.ascontiguousarray(need[w::workers]) for w in range(workers)]
-    counts = run_parts(workers, lambda w: _merge.count_walk(
-        chunks[w], *tree, first, stop, b.tree_ball, b.centers, radii, b.tree_depth))
+    counts = run_parts(workers, lambda w: _merge.count_walk(chunks[w], tree, b.tree_depth))
     x = np.ones(b.n_balls, dtype=np.int64)
     for chunk, count in zip(chunks, counts):
         x[chunk] = count
