@@ -132,14 +132,14 @@ class ValueApproximator:
         Z = self.encoder.encode(obs, actions)
         y = np.column_stack([rewards, values]).astype(np.float64)
         if self.segmenter == "gb":
-            self.regressor = GranularBallRegressor(
+            regressor = GranularBallRegressor(
                 n_neighbors=self.n_neighbors, scope=self.scope, min_capacity=self.min_capacity,
                 capacity_mode=self.capacity_mode, merge=self.merge,
                 split_iterations=self.split_iterations)
         else:
-            self.regressor = SegmentRegressor(self.segmenter, self.n_neighbors, self.seed,
-                                              **self.segmenter_params)
-        self.regressor.fit(Z, y)
+            regressor = SegmentRegressor(self.segmenter, self.n_neighbors, self.seed,
+                                         **self.segmenter_params)
+        self.regressor = regressor.fit(Z, y)       # in place only once fitted
         return self
 
     @property

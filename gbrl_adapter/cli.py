@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .agents import AGENTS
 from .config import CHOICES, Config, ConfigError
-from .runfiles import write_text
+from .runfiles import RESULTS, STAGE1_RESULTS, write_text
 from .scenarios import check_pair, make_env
 from .training import CHECKPOINT, REPORT_EVAL_SEED, Trainer, evaluate, read_checkpoint
 
@@ -125,11 +125,12 @@ def build_parser():
     return parser
 
 
-def _run_dir(args, config):
+def _run_dir(args, given):
     if args.run_dir is not None:
         return args.run_dir
-    name = config.scenario if config.simple_env is None else config.simple_env
-    return Path("runs") / f"{name}-{config.algo}-seed{config.seed}"
+    value = lambda name: given.get(name, getattr(DEFAULTS, name))
+    name = value("simple_env") or value("scenario")
+    return Path("runs") / f"{name}-{value('algo')}-seed{value('seed')}"
 
 
 def _config(given):
@@ -137,8 +138,12 @@ def _config(given):
     try:
         return Config(**given)
     except ConfigError as err:
-        flag = "--" + err.name.replace("_", "-")
-        raise ValueError(f"{flag} {_shown(err.value)}: {err.allowed}") from None
+        raise ValueError(_option_message(err)) from None
+
+
+def _option_message(err):
+    """A ConfigError named by its command-line option."""
+    return f"--{err.name.replace('_', '-')} {_shown(err.value)}: {err.allowed}"
 
 
 def _shown(value):
@@ -149,8 +154,7 @@ def _trainer(args, finished, need_stage1=False):
     """The run's Trainer, new or from its checkpoint; refused where the command's result file
     ``finished`` exists already, so that no result is replaced by another run's."""
     given = _given(args)
-    config = _config(given)
-    run_dir = _run_dir(args, config)
+    run_dir = _run_dir(args, given)
     checkpoint = run_dir / CHECKPOINT
     progress = not args.no_progress and sys.stderr.isatty()
     if (run_dir / finished).exists():
@@ -161,10 +165,22 @@ def _trainer(args, finished, need_stage1=False):
             what = "stage 1's" if need_stage1 else "a"
             raise ValueError(f"{run_dir} holds no checkpoint; {what} checkpoint is needed "
                              f"(run `gbrl pretrain --run-dir {run_dir}` first)")
-        return Trainer.load(checkpoint, run_dir=run_dir, progress=progress, overrides=given)
+        try:       # the settings are checked merged with the checkpoint's, not with the defaults
+            trainer = Trainer.load(checkpoint, run_dir=run_dir, progress=progress, overrides=given)
+        except ConfigError as err:
+            raise ValueError(_option_message(err)) from None
+        if need_stage1 and trainer.stage == "pretrain":
+            raise ValueError(f"stage 1 of {run_dir} is not finished: continue it with "
+                             f"`gbrl pretrain --run-dir {run_dir} --resume`")
+        return trainer
     if checkpoint.exists():
         raise ValueError(f"{run_dir} already holds a checkpoint: pass --resume to continue it, "
                          f"or choose another --run-dir")
+    for name in (STAGE1_RESULTS, RESULTS):
+        if (run_dir / name).exists():
+            raise ValueError(f"{run_dir} holds {name} of another run but no checkpoint; choose "
+                             "another --run-dir")
+    config = _config(given)
     _check_applies(given, config.algo)
     return Trainer(config, run_dir=run_dir, progress=progress)
 
@@ -193,9 +209,6 @@ def format_table(rows):
         lines.append(f"{r['policy']:<34} {r['env']:<28} {r['success']:>7.2f} {r['return']:>8.3f} "
                      f"{r['length']:>7.1f}")
     return "\n".join(lines)
-
-
-STAGE1_RESULTS, RESULTS = "stage1_results.json", "results.json"
 
 
 def _stage1_rows(trainer):

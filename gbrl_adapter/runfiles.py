@@ -10,11 +10,15 @@ import tempfile
 from pathlib import Path
 
 TMP_SUFFIX = ".tmp"
+CHECKPOINT, CONFIG = "checkpoint.pt", "config.json"
+STAGE1_RESULTS, RESULTS = "stage1_results.json", "results.json"
+WRITTEN = (CHECKPOINT, CONFIG, STAGE1_RESULTS, RESULTS)     # the files written atomically
 
 
 def prepare_run_dir(run_dir):
     """Create ``run_dir`` if needed and check that files can be written in it; remove the
-    temporaries an interrupted write left. A ValueError says what is wrong."""
+    temporaries that an interrupted write of one of ``WRITTEN`` left. A ValueError says what
+    is wrong. One process writes a run directory at a time."""
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise ValueError(f"run directory {run_dir} is a file, not a directory")
@@ -24,8 +28,10 @@ def prepare_run_dir(run_dir):
             probe.write(b"\0" * 4096)
             probe.flush()
             os.fsync(probe.fileno())
-        for stale in run_dir.glob("*" + TMP_SUFFIX):
-            stale.unlink()
+        for name in WRITTEN:
+            stale = run_dir / (name + TMP_SUFFIX)
+            if stale.is_file():
+                stale.unlink()
     except OSError as err:
         raise ValueError(f"run directory {run_dir} is not writable: {err.strerror or err}") from err
     return run_dir

@@ -41,13 +41,12 @@ from .approximator import ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer
 from .config import Config, with_predated
 from .labels import EnvironmentLabels, for_stage
-from .runfiles import prepare_run_dir, write_atomically, write_text
+from .runfiles import CHECKPOINT, CONFIG, prepare_run_dir, write_atomically, write_text
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
 from .vae import LatentEncoder
 
 LOG_FIELDS = ("time", "stage", "step", "event", "env", "return", "success", "length",
               "critic_loss", "vae_loss", "n_segments")
-CHECKPOINT = "checkpoint.pt"
 STAGES = ("pretrain", "finetune", "done")
 # Seeds of the environments' episodes, apart for each purpose so that no two draw the same starts:
 EPISODE_SEED_STRIDE = 100_003   # training episode e of run seed s starts from seed s * stride + e
@@ -152,7 +151,7 @@ class Trainer:
         self.rng = np.random.default_rng(config.seed)
         self.run_dir = None if run_dir is None else prepare_run_dir(run_dir)
         if self.run_dir is not None:
-            write_text(self.run_dir / "config.json", config.to_json())
+            write_text(self.run_dir / CONFIG, config.to_json())
         self.log = RunLog(self.run_dir)
         self.progress = progress
         self._obs = None
@@ -263,7 +262,7 @@ class Trainer:
         loop = self._on_policy if self.agent.on_policy else self._off_policy
         with self._saved_on_interrupt():
             loop(self.simple_env, self.simple_id, steps, EnvironmentLabels(), warmup=True)
-        if self.run_dir is not None and self.step % self.config.checkpoint_every != 0:
+        if self.run_dir is not None:
             self.save()                  # the steps are kept if the build below is interrupted
         self._end_stage1()
 
@@ -297,13 +296,23 @@ class Trainer:
 
     @contextlib.contextmanager
     def _saved_on_interrupt(self):
-        """Ctrl-C inside a loop writes the checkpoint before the interrupt goes on."""
+        """Ctrl-C inside a loop writes the checkpoint before the interrupt goes on, unless it
+        came inside stage 2's rebuild of the VAE and the balls (``_unsaved``): the last
+        checkpoint then stays, since the VAE, the balls and D's labels would not belong together."""
+        self._mid_update = False
         try:
             yield
         except KeyboardInterrupt:
-            if self.run_dir is not None:
+            if self.run_dir is not None and not self._mid_update:
                 self.save()
             raise
+
+    @contextlib.contextmanager
+    def _unsaved(self):
+        """Work that an interrupt must not save half done (``_saved_on_interrupt``)."""
+        self._mid_update = True
+        yield
+        self._mid_update = False
 
     def _bar(self, steps):
         return tqdm(total=steps, initial=self.step, desc=self.stage, disable=not self.progress,
@@ -354,11 +363,12 @@ class Trainer:
         if self.stage == "pretrain" and self.step % c.vae_every == 0:
             self.train_vae()
         if labels.from_balls and self.step % c.rebuild_every == 0:
-            if c.refresh_values:
-                self.label_new_samples()
-            self.train_vae()
-            self.build_balls()
-            labels.rebuilt(self)
+            with self._unsaved():
+                if c.refresh_values:
+                    self.label_new_samples()
+                self.train_vae()
+                self.build_balls()
+                labels.rebuilt(self)
 
     def _on_policy(self, env, env_id, steps, labels, warmup=False):
         agent = self.agent

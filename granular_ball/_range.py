@@ -41,13 +41,15 @@ def safe_exponent(X):
     return 0
 
 
-def scaled(X, exponent, what="X"):
+def scaled(X, exponent, what="X", dtype=None):
     """Rows in a model's units, X * 2**exponent (exact, in X's dtype); a ValueError if they fall
-    beyond its safe range, where their distances to the balls would overflow."""
+    beyond the safe range of ``dtype`` (default X's), where their squared distances would
+    overflow. Queries pass float64: their distances to the balls are taken in float64."""
     if exponent != 0:
         X = np.ldexp(X, exponent).astype(X.dtype, copy=False)
-    if X.size and math.frexp(_top(X))[1] > _high_exp(X) + 1:
-        limit = math.ldexp(1.0, _high_exp(X) + 1 - exponent)
+    high = _HIGH_EXP[np.dtype(dtype or X.dtype)] - math.ceil(0.5 * math.log2(max(X.shape[1], 1)))
+    if X.size and math.frexp(_top(X))[1] > high + 1:
+        limit = math.ldexp(1.0, high + 1 - exponent)
         raise ValueError(f"{what} holds values beyond +-{limit:.3g}: their squared distances to "
                          "the fitted balls overflow; fit on data of that scale")
     return X

@@ -83,6 +83,8 @@ class GranularBalls:
         self.__dict__.update(state)
         if "centers" not in state:
             self.centers = self.tree_center[self.leaves[0]:]
+        if "identical" not in state:                  # pickled before the flag existed
+            self.identical = _tree.identical_balls(self.points, self.order, self.offsets)
 
     @cached_property
     def ratio_tree(self):

@@ -183,11 +183,16 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.n_clusters_ = balls.n_clusters
         return self
 
+    def __setstate__(self, state):
+        if "balls_" in state:
+            state.setdefault("scale_exponent_", 0)   # fitted before rows were ever rescaled
+        super().__setstate__(state)
+
     def _query(self, X):
         """Query rows validated and in the balls' units (``scale_exponent_``)."""
         check_is_fitted(self)
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
-        return scaled(X, self.scale_exponent_)
+        return scaled(X, self.scale_exponent_, dtype=np.float64)
 
     def predict_ball(self, X):
         """Ball of each row: the smallest distance-radius ratio |z - c_i| / u_i (Eq. 16).

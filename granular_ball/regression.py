@@ -130,7 +130,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
             check_is_fitted(self)
             X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=False)
         if check_input or self.clusterer_.scale_exponent_ != 0:
-            X = scaled(X, self.clusterer_.scale_exponent_)
+            X = scaled(X, self.clusterer_.scale_exponent_, dtype=np.float64)
         k = min(self.n_neighbors, self._y.shape[0])
         dist, idx = self.clusterer_._scoped_kneighbors(X, k, self.scope)
         weights = similarity_weights(dist)

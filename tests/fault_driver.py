@@ -10,7 +10,7 @@ import os
 import signal
 import sys
 
-from gbrl_adapter import cli, plots, training
+from gbrl_adapter import approximator, cli, plots, training
 
 
 def _send_once(owner, name, when):
@@ -43,6 +43,19 @@ def _second_checkpoint_write():
     training.write_atomically = wrapper
 
 
+def _second_ball_build():
+    """Inside the balls' second build (stage 2's first rebuild), after the VAE was retrained."""
+    original, calls = approximator.ValueApproximator.fit, []
+
+    def wrapper(self, *args):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), SIGNAL)
+        return original(self, *args)
+
+    approximator.ValueApproximator.fit = wrapper
+
+
 POINTS = {
     "stage1": lambda: _send_once(training.Trainer, "_periodic",
                                  lambda self, steps: self.stage == "pretrain" and self.step == 250),
@@ -51,6 +64,7 @@ POINTS = {
     "stage1-eval": lambda: _send_once(cli, "_evaluate_both", lambda t, n, label: label.startswith("stage 1")),
     "stage2": lambda: _send_once(training.Trainer, "_periodic",
                                  lambda self, steps: self.stage == "finetune" and self.step == 150),
+    "stage2-rebuild": _second_ball_build,
     "final-eval": lambda: _send_once(cli, "_evaluate_both", lambda t, n, label: label.startswith("stage 2")),
     "plots": lambda: _send_once(plots, "latent_space", lambda *args: True),
 }

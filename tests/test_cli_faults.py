@@ -21,7 +21,8 @@ RESULT_FILES = ("stage1_results.json", "results.json")
 # (point, signal, whether the resumed run is the uninterrupted one: it is where the interruption
 # came at a stage boundary; inside a stage the episode under way starts over)
 POINTS = [("stage1", "INT", False), ("stage1-build", "TERM", True), ("stage1-save", "INT", True),
-          ("stage1-eval", "TERM", True), ("stage2", "INT", False), ("final-eval", "TERM", True),
+          ("stage1-eval", "TERM", True), ("stage2", "INT", False), ("stage2-rebuild", "TERM", False),
+          ("final-eval", "TERM", True),
           ("plots", "INT", True)]
 
 
@@ -62,7 +63,7 @@ def test_an_interrupted_run_resumes_to_a_finished_one(point, signal, exact, unin
         assert results == uninterrupted
 
 
-def test_interrupted_stage1_build_keeps_every_step(tmp_path):
+def test_interrupted_stage1_build_keeps_every_step(tmp_path, capsys):
     """The checkpoint is written before the VAE and ball build, at the last step of stage 1."""
     run_dir = tmp_path / "run"
     stopped = _gbrl("pretrain", "--run-dir", str(run_dir), *TINY, "--checkpoint-every", "300",
@@ -70,6 +71,11 @@ def test_interrupted_stage1_build_keeps_every_step(tmp_path):
     assert stopped.returncode == 143, stopped.stderr
     state = torch.load(run_dir / CHECKPOINT, weights_only=False)
     assert (state["stage"], state["step"]) == ("pretrain", 500)
+    assert main(["finetune", "--run-dir", str(run_dir), *TINY]) == 2     # not a traceback
+    assert "stage 1 of" in capsys.readouterr().err
+    # a resume that repeats one setting is checked against the checkpoint's, not the defaults
+    assert main(["pretrain", "--run-dir", str(run_dir), "--resume", "--buffer-size", "100000",
+                 "--no-progress"]) == 0
 
 
 def test_a_finished_stage_is_never_scored_again(tmp_path, capsys):
@@ -198,9 +204,20 @@ def test_a_disk_full_at_a_save_keeps_the_old_checkpoint(stage1_run, tmp_path, mo
     assert not (copy / "results.json").exists()
 
 
+def test_a_fresh_run_beside_another_runs_results_is_refused(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "stage1_results.json").write_text("[]")
+    assert main(["run", "--run-dir", str(run_dir), *TINY]) == 2
+    assert "stage1_results.json of another run" in capsys.readouterr().err
+
+
 def test_a_stale_temporary_is_removed(stage1_run, tmp_path):
     copy = _copy(stage1_run, tmp_path)
     (copy / "checkpoint.pt.tmp").write_bytes(b"half a checkpoint")
+    (copy / "notes.tmp").write_text("a user's file")
+    (copy / "folder.tmp").mkdir()
     assert main(["evaluate", "--run-dir", str(copy), "--episodes", "1"]) == 0
     assert main(["finetune", "--run-dir", str(copy), *TINY]) == 0
-    assert not list(copy.glob("*.tmp"))
+    assert not (copy / "checkpoint.pt.tmp").exists()
+    assert (copy / "notes.tmp").read_text() == "a user's file" and (copy / "folder.tmp").is_dir()

@@ -108,3 +108,27 @@ def test_a_million_identical_rows_are_one_ball_answered_by_index():
     assert gbc.balls_.identical.tolist() == [True]
     dist, idx = gbc.kneighbors(np.ones((3, 2)), 4)
     assert (idx == np.arange(4)).all() and np.allclose(dist, np.sqrt(2))
+
+
+def test_a_float32_query_against_a_float64_model_of_large_values_is_answered():
+    """Queries are measured in float64, so float32 rows beyond float32's own range of squared
+    distances still get their answer from a float64 model."""
+    rows = X * 1e20
+    gbc = GranularBallClustering().fit(rows)
+    assert gbc.scale_exponent_ == 0
+    np.testing.assert_array_equal(gbc.predict(rows[:20].astype(np.float32)),
+                                  gbc.predict(rows[:20].astype(np.float32).astype(np.float64)))
+
+
+def test_a_model_pickled_before_the_range_and_the_identical_flag_still_answers():
+    import pickle
+
+    rows = np.vstack([X, np.tile(X[:1], (30, 1))])
+    gbc = GranularBallClustering().fit(rows)
+    expected = gbc.kneighbors(rows[:10], 5)
+    old = pickle.loads(pickle.dumps(gbc))
+    del old.scale_exponent_, old.balls_.identical          # what an older version pickled
+    again = pickle.loads(pickle.dumps(old))
+    assert again.scale_exponent_ == 0 and again.balls_.identical.any()
+    for got, want in zip(again.kneighbors(rows[:10], 5), expected):
+        np.testing.assert_array_equal(got, want)

@@ -299,3 +299,13 @@ def test_the_anchor_weight_is_fixed_once_stage2_has_started(stage1, tmp_path):
     assert resumed.agent.anchor_weight == 0.4
     with pytest.raises(ValueError, match="made with stage2_anchor=0.4"):
         Trainer.load(tmp_path / "mid.pt", overrides={"stage2_anchor": 1.0})
+
+
+def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, monkeypatch):
+    """PPO's last rollout is learned from after the periodic save at the last step: the save
+    before stage 1's VAE and ball build must hold that update too."""
+    trainer = Trainer(tiny(algo="ppo", rollout_steps=200, pretrain_steps=400, checkpoint_every=200),
+                      run_dir=tmp_path)
+    monkeypatch.setattr(Trainer, "_end_stage1", lambda self: None)
+    trainer.pretrain()
+    assert_same(parameters(Trainer.load(tmp_path / CHECKPOINT)), parameters(trainer))
