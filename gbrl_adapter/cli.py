@@ -16,7 +16,7 @@ from .agents import AGENTS
 from .config import CHOICES, Config, ConfigError
 from .runfiles import RESULTS, STAGE1_RESULTS, write_text
 from .scenarios import check_pair, make_env
-from .training import CHECKPOINT, REPORT_EVAL_SEED, Trainer, evaluate, read_checkpoint
+from .training import CHECKPOINT, REPORT_EVAL_SEED, Trainer, evaluate
 
 DEFAULTS = Config()
 HELP = {
@@ -79,7 +79,7 @@ def _add_config_options(parser):
     for f in dataclasses.fields(Config):
         if f.name in ("hidden", "segmenter_params"):
             continue
-        flag = "--" + f.name.replace("_", "-")
+        flag = _flag(f.name)
         default = getattr(DEFAULTS, f.name)
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
@@ -143,7 +143,11 @@ def _config(given):
 
 def _option_message(err):
     """A ConfigError named by its command-line option."""
-    return f"--{err.name.replace('_', '-')} {_shown(err.value)}: {err.allowed}"
+    return f"{_flag(err.name)} {_shown(err.value)}: {err.allowed}"
+
+
+def _flag(name):
+    return "--" + name.replace("_", "-")
 
 
 def _shown(value):
@@ -191,8 +195,7 @@ def _check_applies(given, algo):
     for name in given:
         owners = [other for other, agent in AGENTS.items() if name in agent.settings]
         if owners and algo not in owners:
-            raise ValueError(f"--{name.replace('_', '-')} applies to --algo {' or '.join(owners)}, "
-                             f"not {algo}")
+            raise ValueError(f"{_flag(name)} applies to --algo {' or '.join(owners)}, not {algo}")
 
 
 def _evaluate_both(trainer, episodes, label):
@@ -268,9 +271,8 @@ def cmd_evaluate(args):
         raise ValueError("evaluate needs --run-dir")
     if args.episodes < 1:
         raise ValueError(f"--episodes {args.episodes}: must be an integer >= 1")
-    state = read_checkpoint(args.run_dir / CHECKPOINT)
     trainer = Trainer.load(args.run_dir / CHECKPOINT)
-    label = f"after {state['stage']}" if state["stage"] != "done" else "fine-tuned"
+    label = f"after {trainer.stage}" if trainer.stage != "done" else "fine-tuned"
     if args.env is None:
         rows = _evaluate_both(trainer, args.episodes, label)
     else:

@@ -283,9 +283,9 @@ class Trainer:
             return
         steps = self.config.finetune_steps
         loop = self._on_policy if self.agent.on_policy else self._off_policy
-        if self.step == 0 and not self.config.finetune_reward:
-            self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
         reward_free = not self.config.finetune_reward
+        if self.step == 0 and reward_free:
+            self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
         env = self.complex_env if reward_free else make_env(self.complex_id)
         labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing)
         with self._saved_on_interrupt():

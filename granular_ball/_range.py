@@ -16,8 +16,9 @@ _HIGH_EXP = {np.dtype(np.float64): 400, np.dtype(np.float32): 60}
 _LOW_EXP = {np.dtype(np.float64): -400, np.dtype(np.float32): -50}
 
 
-def _high_exp(X):
-    return _HIGH_EXP[X.dtype] - math.ceil(0.5 * math.log2(max(X.shape[1], 1)))
+def _high_exp(dtype, width):
+    """log2 of the largest |x| of ``width`` columns of ``dtype`` kept as is."""
+    return _HIGH_EXP[np.dtype(dtype)] - math.ceil(0.5 * math.log2(max(width, 1)))
 
 
 def _top(X):
@@ -33,7 +34,7 @@ def safe_exponent(X):
     if top == 0.0:
         return 0
     exp = math.frexp(top)[1]            # top = f 2**exp, 0.5 <= f < 1
-    high = _high_exp(X)
+    high = _high_exp(X.dtype, X.shape[1])
     if exp > high:
         return high - exp
     if exp < _LOW_EXP[X.dtype]:
@@ -47,7 +48,7 @@ def scaled(X, exponent, what="X", dtype=None):
     overflow. Queries pass float64: their distances to the balls are taken in float64."""
     if exponent != 0:
         X = np.ldexp(X, exponent).astype(X.dtype, copy=False)
-    high = _HIGH_EXP[np.dtype(dtype or X.dtype)] - math.ceil(0.5 * math.log2(max(X.shape[1], 1)))
+    high = _high_exp(dtype or X.dtype, X.shape[1])
     if X.size and math.frexp(_top(X))[1] > high + 1:
         limit = math.ldexp(1.0, high + 1 - exponent)
         raise ValueError(f"{what} holds values beyond +-{limit:.3g}: their squared distances to "

@@ -391,21 +391,10 @@ def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):
                     final.append(c)
         if len(heap) + len(final) == n_clusters or floor == 1:
             break
+    stack = np.empty(n_nodes + 2, dtype=np.int64)
     for label, t in enumerate(sorted([t for _, t in heap] + final)):
-        labels[_balls_below(t, left, right, m)] = label
+        _density._fall_out(np.int64(t), np.int64(label), m, left, right, labels, stack)
     return labels
-
-
-def _balls_below(t, left, right, m):
-    """The balls (leaves) below node ``t`` of the hierarchy."""
-    out, stack = [], [t]
-    while stack:
-        t = stack.pop()
-        if t < m:
-            out.append(t)
-        else:
-            stack += [int(left[t - m]), int(right[t - m])]
-    return np.array(out, dtype=np.int64)
 
 
 def _nearest_cluster(centers, labels, n_clusters):
