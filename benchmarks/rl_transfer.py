@@ -15,7 +15,9 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
                 KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
     gbrl-paper  GBRL without the trust region to the stage 1 policy (stage2_anchor=0): the
                 paper's stage 2, against which the default's departure is measured
-    gbrl-update, gbrl-refresh      design variants (value_timing="update"; refresh_values=True)
+    gbrl-update, gbrl-refresh, gbrl-return      design variants (value_timing="update";
+                refresh_values=True; ball_values="return", the balls hold each stage 1 sample's
+                discounted return instead of the critic's Q)
     gbrl-kl0.05, vanilla-kl0.05    VAE variants: KL weight 0.05 (the paper's 0.5), with and without
                 the dynamics head; their results add the diagnostics of their stage 1 balls
     obs-balls   ablation without the VAE: the balls segment the observation s itself (the
@@ -126,6 +128,7 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-paper": ("GBRL, the paper's stage 2 (stage2_anchor=0)", {"stage2_anchor": 0.0}),
     "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
+    "gbrl-return": ("variant: ball_values=return (the samples' returns)", {"ball_values": "return"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),

@@ -17,6 +17,7 @@ from granular_ball.regression import similarity_weights
 
 SEGMENTERS = ("gb", "kmeans", "dbscan")
 REPRESENTATIONS = ("vae", "observation")
+BALL_VALUES = ("critic", "return")   # the value a sample brings to Eq. 15: Q_i, or its return
 
 
 class ObservationEncoder:

@@ -9,7 +9,7 @@ from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
 from granular_ball.cluster import SCOPES
 
 from .agents import AGENTS
-from .approximator import REPRESENTATIONS, SEGMENTERS
+from .approximator import BALL_VALUES, REPRESENTATIONS, SEGMENTERS
 from .labels import VALUE_TIMINGS
 from .scenarios import SCENARIOS
 from .vae import VAE_REDUCTIONS
@@ -19,7 +19,7 @@ CHOICES = {  # every setting with a fixed set of values, taken from the module t
     "scenario": tuple(sorted(SCENARIOS)), "algo": AGENTS, "segmenter": SEGMENTERS,
     "scope": tuple(SCOPES), "value_timing": tuple(VALUE_TIMINGS), "representation": REPRESENTATIONS,
     "vae_reduction": tuple(VAE_REDUCTIONS), "ball_capacity_mode": tuple(CAPACITY_MODES),
-    "ball_merge": MERGE_RULES}
+    "ball_merge": MERGE_RULES, "ball_values": BALL_VALUES}
 AT_LEAST = {  # integer settings: the smallest allowed value
     "seed": 0, "threads": 1, "pretrain_steps": 1, "finetune_steps": 0, "learning_starts": 0,
     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "batch_size": 1, "buffer_size": 1,
@@ -93,6 +93,7 @@ class Config:
     rebuild_every: int = 5_000
     value_timing: str = "collect"
     refresh_values: bool = False
+    ball_values: str = "critic"   # Eq. 15's Q_i: the critic's (the paper), or the sample's return
     # stage 2's trust region to the stage 1 policy (a departure from the paper; 0: Eq. 4 as is):
     # DDPG/TD3 weigh mean((pi - pi_1)^2) against Q / mean|Q| (TD3+BC's alpha 2.5), PPO KL(pi_1 || pi)
     stage2_anchor: float = 0.4
@@ -129,6 +130,10 @@ class Config:
         if self.buffer_size < self.batch_size:
             raise ConfigError("buffer_size", self.buffer_size,
                               f"must hold at least one minibatch (batch_size={self.batch_size})")
+        if self.ball_values == "return" and self.refresh_values:
+            raise ConfigError("refresh_values", self.refresh_values,
+                              "must be false with ball_values='return': stage 2's samples have no "
+                              "reward to sum")
         if not isinstance(self.segmenter_params, dict):
             raise ConfigError("segmenter_params", self.segmenter_params, "must be a dict")
         if self.segmenter == "gb" and self.segmenter_params:

@@ -15,6 +15,7 @@ from sklearn.neighbors import NearestNeighbors
 from granular_ball.cluster import SCOPES
 from granular_ball.regression import similarity_weights
 
+from .buffers import discounted_returns
 from .scenarios import make_env, to_env_action
 
 PROBE_STEPS = 3000   # steps of a probe: some episodes' worth in every built-in scenario
@@ -34,8 +35,8 @@ def probe(trainer, steps, seed, env_id, uniform=False):
     (gamma^h <= 0.05), since a critic bootstraps through a time limit and the return stops."""
     env, agent = make_env(env_id), trainer.agent
     gamma = trainer.config.gamma
-    horizon = exact_horizon(gamma)
-    rows, episode = [], []
+    obs_list, actions, rewards, terminated, ends, to_end, finished = [], [], [], [], [], [], []
+    episode = 0
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
     for _ in range(steps):
@@ -46,20 +47,23 @@ def probe(trainer, steps, seed, env_id, uniform=False):
                 action = (2.0 * (action - low) / (high - low) - 1.0).astype(np.float32)
         else:
             action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
-        next_obs, reward, terminated, truncated, _ = env.step(to_env_action(action, env))
-        episode.append((obs, action, float(reward)))
+        next_obs, reward, term, truncated, _ = env.step(to_env_action(action, env))
+        obs_list.append(obs), actions.append(action), rewards.append(float(reward))
+        terminated.append(term), ends.append(term or truncated)
+        episode += 1
         obs = next_obs
-        if terminated or truncated:
-            ret = 0.0
-            for t, (o, a, r) in enumerate(reversed(episode)):
-                ret = r + gamma * ret
-                rows.append((o, a, r, ret, terminated or t >= horizon))
-            episode = []
+        if term or truncated:
+            to_end.extend(range(episode - 1, -1, -1))      # steps left to the episode's end
+            finished.extend([term] * episode)              # the episode terminated
+            episode = 0
             obs, _ = env.reset()
     env.close()
-    obs, actions, rewards, returns, exact = zip(*rows)
-    return (np.asarray(obs, np.float32), np.asarray(actions, np.float32),
-            np.asarray(rewards, np.float64), np.asarray(returns, np.float64), np.asarray(exact))
+    n = len(to_end)                          # the unfinished episode at the end is dropped
+    rewards, terminated = np.asarray(rewards[:n], np.float64), np.asarray(terminated[:n])
+    returns = discounted_returns(rewards, terminated, ends[:n], np.zeros(n), gamma)
+    exact = np.asarray(finished, bool) | (np.asarray(to_end) >= exact_horizon(gamma))
+    return (np.asarray(obs_list[:n], np.float32), np.asarray(actions[:n], np.float32), rewards,
+            returns, exact)
 
 
 def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):

@@ -38,7 +38,7 @@ from tqdm.auto import tqdm
 
 from .agents import AGENTS
 from .approximator import ObservationEncoder, ValueApproximator
-from .buffers import ReplayBuffer
+from .buffers import ReplayBuffer, discounted_returns
 from .config import Config, with_predated
 from .labels import EnvironmentLabels, for_stage
 from .runfiles import CHECKPOINT, CONFIG, prepare_run_dir, write_atomically, write_text
@@ -197,21 +197,41 @@ class Trainer:
             data["rewards"][self.labelled:] = r_hat
             self.labelled = self.dstar.size
 
-    def build_balls(self):
-        """Encode D* and (re)build the segmentation with each sample's reward and value."""
+    def build_balls(self, revalue=False):
+        """Encode D* and (re)build the segmentation with each sample's reward and value; the
+        values are taken anew at stage 1's end, on ``refresh_values`` or when ``revalue``."""
         data = self.dstar.arrays()
         refresh = self.config.refresh_values or self.stage == "pretrain"
         n = self.dstar.size if refresh else self.stage1_size
-        if refresh:
-            self._values = self.agent.value(data["obs"][:n], data["actions"][:n])
+        if refresh or revalue:
+            self._values = self.sample_values(n)
         self.approximator.fit(data["obs"][:n], self.vae_actions(data["actions"][:n]),
                               data["rewards"][:n], self._values[:n])
         self.log.write(stage=self.stage, step=self.step, event="rebuild",
                        n_segments=self.approximator.n_segments)
 
+    def sample_values(self, n):
+        """The value of each of D*'s first ``n`` samples that the balls hold (``ball_values``):
+        the critic's Q(s, a), or the discounted return that followed the sample in its episode,
+        bootstrapped on the critic's Q(s', pi(s')) where a time limit or D*'s end cut it off."""
+        data = {key: value[:n] for key, value in self.dstar.arrays().items()}
+        if self.config.ball_values == "critic":
+            return self.agent.value(data["obs"], data["actions"])
+        if not self.dstar.episode_ends_known:
+            raise ValueError("ball_values='return' needs the episode ends of D*, which a "
+                             "checkpoint of this age does not hold")
+        bootstrap = np.zeros(n)
+        cut = np.flatnonzero(data["terminated"] == 0)
+        cut = cut[(data["episode_end"][cut] == 1) | (cut == n - 1)]
+        if len(cut):
+            nxt = data["next_obs"][cut]
+            bootstrap[cut] = self.agent.value(nxt, self.agent.target_actions(nxt).reshape(len(cut), -1))
+        return discounted_returns(data["rewards"], data["terminated"], data["episode_end"],
+                                  bootstrap, self.config.gamma)
+
     @property
     def ball_values(self):
-        """The critic's values Q(s, a) that the balls were built on, one per sample of D* they hold."""
+        """The values that the balls were built on (``sample_values``), one per sample of D* they hold."""
         return self._values
 
     def _reset(self, env):
@@ -239,7 +259,7 @@ class Trainer:
 
     def _record_step(self, env_id, bar, obs, action, reward, next_obs, terminated, done):
         """What both loops do after a step: D* gets the transition, the step count advances."""
-        self.dstar.add(obs, action, reward, next_obs, terminated)
+        self.dstar.add(obs, action, reward, next_obs, terminated, done)
         self._obs = None if done else next_obs
         if done:
             self._episode_done(env_id)
@@ -331,7 +351,7 @@ class Trainer:
                     action = agent.act(obs, explore=True)
                 next_obs, reward, terminated, done = self._env_step(env, env_id, action)
                 reward, next_value = labels.collected(self, obs, action, reward, next_obs)
-                self.replay.add(obs, action, reward, next_obs, terminated, next_value)
+                self.replay.add(obs, action, reward, next_obs, terminated, done, next_value)
                 self._record_step(env_id, bar, obs, action, reward, next_obs, terminated, done)
                 if len(self.replay) >= c.batch_size and (not warmup or self.step >= c.learning_starts):
                     info = agent.update(*labels.batch(self, self.replay.sample(c.batch_size, self.rng)))
@@ -432,11 +452,12 @@ class Trainer:
         values = with_predated(state["config"])
         fresh_stage2 = state["stage"] == "finetune" and state["step"] == 0
         changeable = BUDGET_KEYS | (FRESH_STAGE2_KEYS if fresh_stage2 else set())
-        resegment = False
+        resegment = revalue = False
         for key, value in (overrides or {}).items():
             value = tuple(value) if isinstance(value, list) else value
             if key in SEGMENTATION_KEYS and fresh_stage2:
                 resegment = resegment or values.get(key) != value
+                revalue = revalue or (key == "ball_values" and values.get(key) != value)
             elif key not in changeable and values.get(key) != value:
                 raise ValueError(f"checkpoint {path} was made with {key}={values.get(key)!r}, "
                                  f"not {value!r}; start a new run directory to change it")
@@ -451,7 +472,7 @@ class Trainer:
         if state["values"] is not None:
             trainer._values = state["values"]
         if resegment:
-            trainer.build_balls()
+            trainer.build_balls(revalue)
         return trainer
 
     @classmethod
@@ -499,7 +520,7 @@ BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes"
                "value_timing", "refresh_values"}
 FRESH_STAGE2_KEYS = {"stage2_anchor"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
-                     "ball_capacity_mode", "ball_merge", "ball_split_iterations"}
+                     "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",
             "vanilla_vae", "conditional_decoder", "scale_delta", "vae_reduction", "vae_every",
             "vae_steps"}   # what only the representation (the VAE) reads

@@ -31,11 +31,11 @@ def test_a_probe_holds_discounted_returns_of_whole_episodes(trainer):
     obs, actions, rewards, returns, exact = probe(trainer, 600, 7, trainer.complex_id)
     assert len(obs) == len(actions) == len(rewards) == len(returns) == len(exact) <= 600
     gamma = trainer.config.gamma
-    # rows run through each episode from its end backwards: R_t = r_t + gamma R_{t+1}, and
-    # R = r at an episode's last step
-    chained = np.isclose(returns[1:], rewards[1:] + gamma * returns[:-1], rtol=1e-12)
+    # rows run through each episode in order: R_t = r_t + gamma R_{t+1}, and R = r at an
+    # episode's last step (the probe's last row ends an episode)
+    chained = np.isclose(returns[:-1], rewards[:-1] + gamma * returns[1:], rtol=1e-12)
     last = np.isclose(returns, rewards, rtol=1e-12)
-    assert last[0] and np.all(chained | last[1:]) and chained.mean() > 0.9
+    assert last[-1] and np.all(chained | last[:-1]) and chained.mean() > 0.9
     uniform = probe(trainer, 300, 7, trainer.complex_id, uniform=True)[1]
     assert np.all(np.abs(uniform) <= 1.0)
 

@@ -309,3 +309,53 @@ def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, mo
     monkeypatch.setattr(Trainer, "_end_stage1", lambda self: None)
     trainer.pretrain()
     assert_same(parameters(Trainer.load(tmp_path / CHECKPOINT)), parameters(trainer))
+
+
+def test_discounted_returns_stop_at_terminations_and_bootstrap_at_time_limits():
+    from gbrl_adapter.buffers import discounted_returns
+
+    rewards = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
+    terminated = np.array([0, 1, 0, 0, 0])        # episodes [0, 1], [2, 3] (time limit), [4 ...]
+    ends = np.array([0, 1, 0, 1, 0])
+    bootstrap = np.array([99.0, 99.0, 99.0, 10.0, 20.0])   # read only where an episode is cut off
+    assert np.allclose(discounted_returns(rewards, terminated, ends, bootstrap, 0.5),
+                       [1.5, 1.0, 4.0, 6.0, 11.0])
+
+
+def test_ball_values_return_are_each_samples_return_in_its_episode(stage1):
+    """ball_values="return": each stage 1 sample brings the discounted return that followed it
+    (a plain loop over the episodes here), bootstrapped on the critic where a time limit or the
+    end of D* cut the episode off; the agent is kept, and the critic's values stay the default."""
+    base = Trainer.load(stage1)
+    trainer = Trainer.load(stage1, overrides={"ball_values": "return"})
+    assert_same(parameters(base), parameters(trainer))
+    n, gamma = trainer.stage1_size, trainer.config.gamma
+    data = {key: value[:n] for key, value in trainer.dstar.arrays().items()}
+    episodes = int(data["episode_end"].sum())
+    assert episodes == trainer.episodes - (0 if data["episode_end"][-1] else 1) and episodes > 2
+    expected, ahead = np.empty(n), 0.0
+    for t in reversed(range(n)):
+        if data["terminated"][t]:
+            ahead = 0.0
+        elif data["episode_end"][t] or t == n - 1:
+            nxt = data["next_obs"][t:t + 1]
+            ahead = float(trainer.agent.value(nxt, trainer.agent.target_actions(nxt).reshape(1, -1))[0])
+        ahead = data["rewards"][t] + gamma * ahead
+        expected[t] = ahead
+    assert np.allclose(trainer.ball_values, expected, rtol=1e-5, atol=1e-5)
+    assert not np.allclose(base.ball_values, expected)
+    assert np.allclose(base.ball_values, base.agent.value(data["obs"], data["actions"]))
+    _, q_base = base.label(data["obs"][:40], data["actions"][:40])
+    _, q_return = trainer.label(data["obs"][:40], data["actions"][:40])
+    assert not np.allclose(q_base, q_return)
+
+
+def test_ball_values_return_needs_episode_ends_and_stage1_rewards(stage1, tmp_path):
+    with pytest.raises(ValueError, match="refresh_values"):
+        tiny(ball_values="return", refresh_values=True)
+    state = torch.load(stage1, weights_only=False)
+    state["dstar"].pop("episode_end")
+    torch.save(state, tmp_path / "old.pt")
+    assert Trainer.load(tmp_path / "old.pt").config.ball_values == "critic"
+    with pytest.raises(ValueError, match="episode ends"):
+        Trainer.load(tmp_path / "old.pt", overrides={"ball_values": "return"})
