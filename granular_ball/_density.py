@@ -127,7 +127,7 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
 
     Returns the forest's edges (a, b) in order and the hierarchy: forest edge e makes internal
     node M + e, which joins nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at
-    ``height[e]``, the edge's weight; ``mass`` is the number of rows below each node.
+    ``height[e]``, the edge's weight; ``mass`` is the weight of the rows below each node (``sizes``: each ball's, float64).
     """
     m = sizes.shape[0]
     parent = np.arange(m)
@@ -138,7 +138,7 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
     left = np.empty(m - 1, dtype=np.int64)
     right = np.empty(m - 1, dtype=np.int64)
     height = np.empty(m - 1)
-    mass = np.empty(2 * m - 1, dtype=np.int64)
+    mass = np.empty(2 * m - 1)
     for i in range(m):      # a loop, not mass[:m] = sizes: that slice is slow to compile
         mass[i] = sizes[i]
     e = 0

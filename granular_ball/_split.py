@@ -6,7 +6,10 @@ ball, is a contiguous range ``[lo, hi)`` of rows. The split hierarchy is kept as
 bounding spheres (centre = mean, bound = largest distance to the mean); the balls are its leaves.
 The queries of ``_tree.py`` use it as a ball tree, so no second spatial index is built.
 
-Statistics are accumulated in float64 whatever the dtype of ``Xw``. The level-by-level loop
+Row weights ``w`` (float64, permuted with the rows) make a row of weight 2 count as two rows in
+every centre, radius, capacity and Eq. 13's test; an empty ``w`` weighs every row 1, and the
+kernels then compute exactly what they would with ones. Statistics are accumulated in float64
+whatever the dtype of ``Xw``. The level-by-level loop
 of Algorithm 2 is ``balls.split_tree``; it runs ``split_nodes`` over a level's nodes in threads.
 """
 
@@ -23,10 +26,29 @@ SPLIT_TEST_NONE = 1  # split while capacity allows (the DM test is skipped)
 
 
 @njit(cache=True)
-def range_stats(Xw, lo, hi, center):
-    """Mean distance (Eq. 11's u), largest distance and the row of the largest, to ``center``."""
+def weight_of(w, i):
+    """The weight of row i: ``w[i]``, or 1 when ``w`` is empty (an unweighted fit)."""
+    return w[i] if w.shape[0] > 0 else 1.0
+
+
+@njit(cache=True)
+def range_weight(w, lo, hi):
+    """Total weight of rows ``[lo, hi)`` (their number when unweighted)."""
+    if w.shape[0] == 0:
+        return float(hi - lo)
+    total = 0.0
+    for i in range(lo, hi):
+        total += w[i]
+    return total
+
+
+@njit(cache=True)
+def range_stats(Xw, w, lo, hi, center):
+    """Weighted mean distance (Eq. 11's u), largest distance and the row of the largest, to
+    ``center``."""
     d = Xw.shape[1]
     total = 0.0
+    mass = 0.0
     best = -1.0
     best_row = lo
     for i in range(lo, hi):
@@ -35,22 +57,25 @@ def range_stats(Xw, lo, hi, center):
             t = Xw[i, k] - center[k]
             s += t * t
         dist = np.sqrt(s)
-        total += dist
+        wi = weight_of(w, i)
+        total += wi * dist
+        mass += wi
         if dist > best:
             best = dist
             best_row = i
-    return total / (hi - lo), best, best_row
+    return total / mass, best, best_row
 
 
 @njit(cache=True)
-def range_mean(Xw, lo, hi):
-    """Centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
+def range_mean(Xw, w, lo, hi):
+    """Weighted centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
     d = Xw.shape[1]
     c = np.zeros(d)
     for i in range(lo, hi):
+        wi = weight_of(w, i)
         for k in range(d):
-            c[k] += Xw[i, k]
-    return _divided(c, hi - lo)
+            c[k] += wi * Xw[i, k]
+    return _divided(c, range_weight(w, lo, hi))
 
 
 @njit(cache=True)
@@ -62,7 +87,7 @@ def _divided(a, n):
 
 
 @njit(cache=True)
-def _swap_rows(Xw, order, i, j):
+def _swap_rows(Xw, w, order, i, j):
     for k in range(Xw.shape[1]):
         t = Xw[i, k]
         Xw[i, k] = Xw[j, k]
@@ -70,6 +95,10 @@ def _swap_rows(Xw, order, i, j):
     t2 = order[i]
     order[i] = order[j]
     order[j] = t2
+    if w.shape[0] > 0:
+        t3 = w[i]
+        w[i] = w[j]
+        w[j] = t3
 
 
 @njit(cache=True)
@@ -87,14 +116,14 @@ def _nearer_first(Xw, i, s1, s2):
 
 
 @njit(cache=True)
-def paper_seeds(Xw, lo, hi, center, far_row):
+def paper_seeds(Xw, w, lo, hi, center, far_row):
     """The paper's seeds: (c + z1) / 2 and (c + z2) / 2, z1 the row farthest from the centre
     (``far_row``), z2 the row farthest from z1."""
     d = Xw.shape[1]
     z1 = np.empty(d)
     for k in range(d):
         z1[k] = Xw[far_row, k]
-    z2_row = range_stats(Xw, lo, hi, z1)[2]
+    z2_row = range_stats(Xw, w, lo, hi, z1)[2]
     s1 = np.empty(d)
     s2 = np.empty(d)
     for k in range(d):
@@ -104,101 +133,114 @@ def paper_seeds(Xw, lo, hi, center, far_row):
 
 
 @njit(cache=True)
-def refine_seeds(Xw, lo, hi, s1, s2, iterations):
-    """Up to ``iterations`` 2-means (Lloyd) steps from the seeds; stops early when a side empties."""
+def refine_seeds(Xw, w, lo, hi, s1, s2, iterations):
+    """Up to ``iterations`` weighted 2-means (Lloyd) steps from the seeds; stops early when a
+    side empties."""
     d = Xw.shape[1]
     for _ in range(iterations):
         sum1 = np.zeros(d)
         sum2 = np.zeros(d)
         n1 = 0
+        w1 = 0.0
+        w2 = 0.0
         for i in range(lo, hi):
+            wi = weight_of(w, i)
             if _nearer_first(Xw, i, s1, s2):
                 n1 += 1
+                w1 += wi
                 for k in range(d):
-                    sum1[k] += Xw[i, k]
+                    sum1[k] += wi * Xw[i, k]
             else:
+                w2 += wi
                 for k in range(d):
-                    sum2[k] += Xw[i, k]
-        n2 = hi - lo - n1
-        if n1 == 0 or n2 == 0:
+                    sum2[k] += wi * Xw[i, k]
+        if n1 == 0 or n1 == hi - lo:
             break
-        s1 = _divided(sum1, n1)
-        s2 = _divided(sum2, n2)
+        s1 = _divided(sum1, w1)
+        s2 = _divided(sum2, w2)
     return s1, s2
 
 
 @njit(cache=True)
-def two_way_partition(Xw, order, lo, hi, s1, s2):
+def two_way_partition(Xw, w, order, lo, hi, s1, s2):
     """Move the rows of ``[lo, hi)`` nearer to seed s1 (ties included) to the front, in place.
 
-    Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's centres.
+    Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``), the two children's centres
+    and their weights.
     """
     d = Xw.shape[1]
     sum1 = np.zeros(d)
     sum2 = np.zeros(d)
+    w1 = 0.0
+    w2 = 0.0
     i = lo
     j = hi - 1
     while i <= j:
+        wi = weight_of(w, i)
         if _nearer_first(Xw, i, s1, s2):
+            w1 += wi
             for k in range(d):
-                sum1[k] += Xw[i, k]
+                sum1[k] += wi * Xw[i, k]
             i += 1
         else:
+            w2 += wi
             for k in range(d):
-                sum2[k] += Xw[i, k]
-            _swap_rows(Xw, order, i, j)
+                sum2[k] += wi * Xw[i, k]
+            _swap_rows(Xw, w, order, i, j)
             j -= 1
     mid = i
-    return mid, _divided(sum1, max(mid - lo, 1)), _divided(sum2, max(hi - mid, 1))
+    return (mid, _divided(sum1, w1 if mid > lo else 1.0), _divided(sum2, w2 if hi > mid else 1.0),
+            w1, w2)
 
 
 @njit(cache=True)
-def _split_node(Xw, order, lo, hi, center, radius, bound, far, min_capacity, capacity_mode,
-                split_test, split_iterations, c1_out, c2_out):
-    """Try to split the node over rows ``[lo, hi)``; its rows are partitioned in place either way.
+def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_capacity,
+                capacity_mode, split_test, split_iterations, c1_out, c2_out):
+    """Try to split the node over rows ``[lo, hi)`` of total weight ``weight``; its rows are
+    partitioned in place either way.
 
-    Returns (accepted, mid, u1, b1, f1, u2, b2, f2); the children's centres go to ``c1_out`` and
-    ``c2_out``.
+    Returns (accepted, mid, u1, b1, f1, u2, b2, f2, w1, w2); the children's centres go to
+    ``c1_out`` and ``c2_out``.
     """
-    m = hi - lo
-    if m < max(min_capacity, 2) or bound == 0.0:
-        return False, lo, 0.0, 0.0, lo, 0.0, 0.0, lo
-    s1, s2 = paper_seeds(Xw, lo, hi, center, far)
-    s1, s2 = refine_seeds(Xw, lo, hi, s1, s2, split_iterations)
-    mid, c1, c2 = two_way_partition(Xw, order, lo, hi, s1, s2)
-    n1 = mid - lo
-    n2 = hi - mid
-    if n1 == 0 or n2 == 0:
-        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
-    if capacity_mode == CAPACITY_REJECT and (n1 < min_capacity or n2 < min_capacity):
-        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
-    u1, b1, f1 = range_stats(Xw, lo, mid, c1)
-    u2, b2, f2 = range_stats(Xw, mid, hi, c2)
-    if split_test == SPLIT_TEST_DM and not (radius > (n1 * u1 + n2 * u2) / m):
-        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo
+    if hi - lo < 2 or weight < min_capacity or bound == 0.0:
+        return False, lo, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
+    s1, s2 = paper_seeds(Xw, w, lo, hi, center, far)
+    s1, s2 = refine_seeds(Xw, w, lo, hi, s1, s2, split_iterations)
+    mid, c1, c2, w1, w2 = two_way_partition(Xw, w, order, lo, hi, s1, s2)
+    if mid == lo or mid == hi:
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
+    if capacity_mode == CAPACITY_REJECT and (w1 < min_capacity or w2 < min_capacity):
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
+    u1, b1, f1 = range_stats(Xw, w, lo, mid, c1)
+    u2, b2, f2 = range_stats(Xw, w, mid, hi, c2)
+    if split_test == SPLIT_TEST_DM and not (radius > (w1 * u1 + w2 * u2) / weight):
+        return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
     for k in range(c1.shape[0]):  # loops, not slice assignments: those are slow to compile
         c1_out[k] = c1[k]
         c2_out[k] = c2[k]
-    return True, mid, u1, b1, f1, u2, b2, f2
+    return True, mid, u1, b1, f1, u2, b2, f2, w1, w2
 
 
 @njit(cache=True, nogil=True)
-def split_nodes(Xw, order, lo, hi, center, radius, bound, far, part, parts, min_capacity,
-                capacity_mode, split_test, split_iterations, accepted, mids, stats, fars, c1s, c2s):
+def split_nodes(Xw, w, order, lo, hi, center, radius, bound, far, weight, part, parts,
+                min_capacity, capacity_mode, split_test, split_iterations, accepted, mids, stats,
+                fars, c1s, c2s):
     """Try to split each of the nodes ``part, part + parts, ...`` of a level (disjoint row
     ranges ``lo[f]:hi[f]``) in turn, writing its row f of the outputs: accepted, mid,
-    (u1, b1, u2, b2), (f1, f2), and the children's centres. Threads that take the other parts
-    write the other rows of the same arrays.
+    (u1, b1, u2, b2, w1, w2), (f1, f2), and the children's centres. Threads that take the other
+    parts write the other rows of the same arrays.
     """
     for f in range(part, lo.shape[0], parts):
-        ok, mid, u1, b1, f1, u2, b2, f2 = _split_node(
-            Xw, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], min_capacity,
-            capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
+        ok, mid, u1, b1, f1, u2, b2, f2, w1, w2 = _split_node(
+            Xw, w, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], weight[f],
+            min_capacity, capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
         accepted[f] = ok
         mids[f] = mid
         stats[f, 0] = u1
         stats[f, 1] = b1
         stats[f, 2] = u2
         stats[f, 3] = b2
+        stats[f, 4] = w1
+        stats[f, 5] = w2
         fars[f, 0] = f1
         fars[f, 1] = f2

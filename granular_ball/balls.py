@@ -40,6 +40,9 @@ class GranularBalls:
         Ball radii u, the mean distance of the ball's rows to its centre (Eq. 11).
     sizes : ndarray of shape (M,)
         Number of rows in each ball.
+    masses : ndarray of shape (M,), float64
+        Total sample weight of each ball's rows (its row count when unweighted): the weight
+        each ball carries in the density merge.
     ball_labels : ndarray of shape (M,)
         Cluster of each ball after the merge (Eq. 14).
     tree_* : ndarray
@@ -55,12 +58,14 @@ class GranularBalls:
     """
 
     def __init__(self, points, order, offsets, radii, tree_left, tree_right, tree_center,
-                 tree_bound, tree_ball):
+                 tree_bound, tree_ball, weights=None):
         self.points = points
         self.order = order
         self.offsets = offsets
         self.radii = radii
         self.sizes = np.diff(offsets)
+        self.masses = (self.sizes.astype(np.float64) if weights is None
+                       else np.add.reduceat(weights, offsets[:-1]))
         self.tree_left = tree_left
         self.tree_right = tree_right
         self.tree_center = tree_center
@@ -85,6 +90,8 @@ class GranularBalls:
             self.centers = self.tree_center[self.leaves[0]:]
         if "identical" not in state:                  # pickled before the flag existed
             self.identical = _tree.identical_balls(self.points, self.order, self.offsets)
+        if "masses" not in state:                     # pickled before sample weights
+            self.masses = self.sizes.astype(np.float64)
 
     @cached_property
     def ratio_tree(self):
@@ -128,21 +135,29 @@ class GranularBalls:
         """Input row indices of the rows in ``ball``."""
         return self.order[self.offsets[ball]:self.offsets[ball + 1]]
 
-    def row_labels(self):
-        """Cluster of every input row, in input order."""
-        labels = np.empty(self.order.shape[0], dtype=np.int64)
+    def row_labels(self, n=None):
+        """Cluster of each of ``n`` input rows (default: the rows the balls hold), in input
+        order; -1 for a row no ball holds."""
+        labels = np.full(self.order.shape[0] if n is None else n, -1, dtype=np.int64)
         labels[self.order] = np.repeat(self.ball_labels, self.sizes)
         return labels
 
 
-def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0):
-    """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13)."""
+def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0,
+                     sample_weight=None, rows=None):
+    """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13).
+
+    ``sample_weight`` (n,), positive float64, weighs the rows (None: all 1). ``rows`` (n,),
+    ascending, are the ids that ``order`` reports for X's rows (None: 0 .. n - 1), so that
+    balls over a subset of a data set name that set's rows."""
     points = np.array(X, order="C", copy=True)
-    order = np.arange(X.shape[0], dtype=np.int64)
+    order = (np.arange(X.shape[0], dtype=np.int64) if rows is None
+             else np.array(rows, dtype=np.int64, copy=True))
+    weights = None if sample_weight is None else np.array(sample_weight, np.float64, copy=True)
     tree = split_tree(points, order, int(min_capacity), CAPACITY_MODES[capacity_mode],
-                      SPLIT_TESTS[split_test], int(split_iterations))
+                      SPLIT_TESTS[split_test], int(split_iterations), weights)
     release_free_memory()           # the levels' temporaries (``_memory``)
-    balls = GranularBalls(points, order, *_leaves_last(X.shape[0], *tree))
+    balls = GranularBalls(points, order, *_leaves_last(X.shape[0], *tree), weights)
     del tree
     release_free_memory()           # the tree before it was renumbered
     return balls
@@ -168,7 +183,7 @@ def _leaves_last(n, lo, left, right, center, radius, bound):
 
 
 def split_tree(points, order, min_capacity, capacity_mode, split_test, split_iterations,
-               workers=None):
+               weights=None, workers=None):
     """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
 
     A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
@@ -176,21 +191,24 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     ``max(min_capacity, 2)`` rows and its rows are not all identical. The nodes of a level hold
     disjoint row ranges, so ``workers`` threads split them (default: ``_parallel.thread_count``); new
     nodes are numbered in the level's order, so the tree does not depend on how many.
-    ``points`` (n, d) and ``order`` (n,) are permuted in place. Returns the tree over its T nodes
+    ``points`` (n, d), ``order`` (n,) and ``weights`` (n,) or None (every row weighs 1; a
+    ball's capacity is its total weight) are permuted in place. Returns the tree over its T nodes
     (parents before children): ``lo``, ``left``, ``right`` (-1 at a leaf), ``center`` (T, d),
     ``radius`` (mean distance) and ``bound`` (largest distance).
     """
     workers = thread_count() if workers is None else int(workers)
     n = points.shape[0]
-    center = _split.range_mean(points, 0, n)
-    u, b, f = _split.range_stats(points, 0, n, center)
+    w = np.empty(0) if weights is None else weights
+    center = _split.range_mean(points, w, 0, n)
+    u, b, f = _split.range_stats(points, w, 0, n, center)
     level = {"lo": np.zeros(1, np.int64), "hi": np.full(1, n, np.int64), "center": center[None],
-             "radius": np.array([u]), "bound": np.array([b]), "far": np.array([f], np.int64)}
+             "radius": np.array([u]), "bound": np.array([b]), "far": np.array([f], np.int64),
+             "weight": np.array([_split.range_weight(w, 0, n)])}
     blocks, n_nodes = [], 1
     while True:
         width = level["lo"].shape[0]
         accepted, mid, stats, fars, c1, c2 = _split_level(
-            points, order, level, min(workers, width),
+            points, w, order, level, min(workers, width),
             (min_capacity, capacity_mode, split_test, split_iterations))
         left = np.full(width, -1, np.int64)
         right = np.full(width, -1, np.int64)
@@ -206,23 +224,25 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
                  "center": _pairs(c1[accepted], c2[accepted]),
                  "radius": _pairs(stats[accepted, 0], stats[accepted, 2]),
                  "bound": _pairs(stats[accepted, 1], stats[accepted, 3]),
-                 "far": _pairs(fars[accepted, 0], fars[accepted, 1])}
+                 "far": _pairs(fars[accepted, 0], fars[accepted, 1]),
+                 "weight": _pairs(stats[accepted, 4], stats[accepted, 5])}
     # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key.
     return tuple(np.concatenate([blk.pop(key) for blk in blocks])
                  for key in ("lo", "left", "right", "center", "radius", "bound"))
 
 
-_NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far")
+_NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far", "weight")
 
 
-def _split_level(points, order, level, parts, rules):
+def _split_level(points, w, order, level, parts, rules):
     """``_split.split_nodes`` over the nodes of one level, in ``parts`` threads that write
     disjoint rows of the same outputs: accepted, mid, stats, fars and the children's centres."""
     width, d = level["lo"].shape[0], points.shape[1]
-    out = (np.zeros(width, dtype=np.bool_), np.empty(width, dtype=np.int64), np.empty((width, 4)),
+    out = (np.zeros(width, dtype=np.bool_), np.empty(width, dtype=np.int64), np.empty((width, 6)),
            np.empty((width, 2), dtype=np.int64), np.empty((width, d)), np.empty((width, d)))
     nodes = [level[key] for key in _NODE_KEYS]
-    run_parts(parts, lambda w: _split.split_nodes(points, order, *nodes, w, parts, *rules, *out))
+    run_parts(parts, lambda part: _split.split_nodes(points, w, order, *nodes, part, parts, *rules,
+                                                     *out))
     return out
 
 
@@ -322,8 +342,8 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
                      graph_eps=GRAPH_EPS, n_clusters=None):
     """Cluster of each ball by HDBSCAN's excess of mass over the balls (``_density``): each ball
-    weighs its row count, its core distance comes from ``min_samples`` rows, a cluster holds at
-    least ``min_cluster_size`` rows, and the graph links each ball to its ``n_neighbors``
+    weighs its mass (row count, or total sample weight), its core distance comes from
+    ``min_samples`` rows' weight, a cluster holds at least ``min_cluster_size`` of it, and the graph links each ball to its ``n_neighbors``
     nearest ball centres, (1 + ``graph_eps``)-approximate (``nearest_centres``; 0: exact).
     With ``n_clusters``, the same hierarchy cut into exactly that many (``cut_hierarchy``)."""
     m = balls.n_balls
@@ -331,7 +351,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     if k == 0 or n_clusters == 1:
         return np.zeros(m, dtype=np.int64)
     dist, idx = nearest_centres(balls, k, eps=graph_eps)
-    core = _density.core_distances(idx, dist, balls.sizes, balls.radii, int(min_samples))
+    core = _density.core_distances(idx, dist, balls.masses, balls.radii, int(min_samples))
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build
     release_free_memory()
@@ -340,7 +360,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
         return np.zeros(m, dtype=np.int64)
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
-        start, edge_hi, weight, by_weight, balls.sizes)
+        start, edge_hi, weight, by_weight, balls.masses)
     del start, edge_hi, weight, by_weight
     if n_clusters is None:
         labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),

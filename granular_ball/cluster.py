@@ -5,7 +5,7 @@ from numbers import Integral, Real
 import numpy as np
 from sklearn.base import BaseEstimator, ClusterMixin
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
 from . import _assign
 from ._parallel import run_rows
@@ -148,7 +148,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.graph_eps = graph_eps
         self.n_clusters = n_clusters
 
-    def fit(self, X, y=None):
+    def fit(self, X, y=None, sample_weight=None):
         """Split ``X`` into granular balls and merge them into clusters.
 
         Parameters
@@ -156,6 +156,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X : array-like of shape (n_samples, n_features)
             Training rows; float32 stays float32, other numeric types become float64.
         y : Ignored
+        sample_weight : array-like of shape (n_samples,), default=None
+            Non-negative weight of each row: a row of weight w counts as w rows in every centre,
+            radius, capacity, Eq. 13's test and the density merge's masses, so integer weights
+            give the clusters of repeated rows. ``min_capacity``, ``min_cluster_size`` and its
+            default are then in units of weight. A row of weight 0 counts as no row: the
+            balls leave it out, ``kneighbors`` never returns it, and its label is its
+            ``predict``. None: every row weighs 1.
 
         Returns
         -------
@@ -168,10 +175,22 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
         self.scale_exponent_ = safe_exponent(X)
         X = scaled(X, self.scale_exponent_)
-        balls = split_into_balls(X, self.min_capacity, self.capacity_mode, self.split_test,
-                                 self.split_iterations)
+        weight, rows, total = None, None, X.shape[0]
+        if sample_weight is not None:
+            weight = _check_sample_weight(sample_weight, X, dtype=np.float64,
+                                          ensure_non_negative=True)
+            with np.errstate(over="ignore"):
+                total = float(weight.sum())
+            if not np.isfinite(total):
+                raise ValueError(f"sample_weight sums to {total}: scale the weights down.")
+            if (weight == 0.0).any():
+                rows = np.flatnonzero(weight > 0.0)
+                weight = weight[rows]
+        balls = split_into_balls(X if rows is None else X[rows], self.min_capacity,
+                                 self.capacity_mode, self.split_test, self.split_iterations,
+                                 weight, rows)
         self.min_cluster_size_ = (
-            default_min_cluster_size(X.shape[0], self.min_capacity)
+            default_min_cluster_size(total, self.min_capacity)
             if self.min_cluster_size is None else self.min_cluster_size)
         if self.n_clusters is not None and self.n_clusters > balls.n_balls:
             raise ValueError(f"n_clusters={self.n_clusters} is more than the {balls.n_balls} balls "
@@ -179,7 +198,11 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         balls.set_labels(merge_balls(balls, self.merge, self.min_capacity, self.min_cluster_size_,
                                      self.graph_neighbors, float(self.graph_eps), self.n_clusters))
         self.balls_ = balls
-        self.labels_ = balls.row_labels()
+        self.labels_ = balls.row_labels(X.shape[0])
+        if rows is not None:                      # the rows of weight 0 take their ball's label
+            left_out = self.labels_ < 0
+            self.labels_[left_out] = balls.ball_labels[self._predict_ball(
+                np.ascontiguousarray(X[left_out], dtype=np.float64))]
         self.n_clusters_ = balls.n_clusters
         return self
 
@@ -232,7 +255,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         ----------
         X : array-like of shape (n_queries, n_features)
         n_neighbors : int, default=5
-            Number of neighbours k, at most the number of training rows.
+            Number of neighbours k, at most the number of training rows (of positive weight).
         scope : {"ball", "cluster", "global"}, default="ball"
             Where neighbours are sought: the query's ball (Eq. 16, the paper), that ball's
             cluster, or all training rows. A scope holding fewer than k rows widens to the next
@@ -248,7 +271,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             Training row indices.
         """
         X = self._query(X)
-        n_fit = self.labels_.shape[0]
+        n_fit = self.balls_.order.shape[0]
         if not isinstance(n_neighbors, Integral) or isinstance(n_neighbors, bool) or n_neighbors < 1:
             raise ValueError(f"n_neighbors must be a positive integer, got {n_neighbors!r}.")
         if n_neighbors > n_fit:

@@ -9,22 +9,28 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 
-def ball_stats(X, idx):
-    """Centre (mean) and radius (mean distance to the centre) of the rows ``idx`` (Eq. 11)."""
-    c = X[idx].astype(np.float64).mean(axis=0)
-    return c, np.linalg.norm(X[idx] - c, axis=1).mean()
+def ball_stats(X, idx, w=None):
+    """Centre (mean) and radius (mean distance to the centre) of the rows ``idx`` (Eq. 11),
+    each row weighted by ``w[row]`` when given."""
+    weights = None if w is None else w[idx]
+    c = np.average(X[idx].astype(np.float64), axis=0, weights=weights)
+    return c, np.average(np.linalg.norm(X[idx] - c, axis=1), weights=weights)
 
 
-def split(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0):
+def split(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0, w=None):
     """Algorithm 2: the balls of ``X`` as a list of sorted index arrays. ``split_iterations``
-    2-means steps refine the paper's seeds before the cut (0: the paper)."""
+    2-means steps refine the paper's seeds before the cut (0: the paper). With row weights
+    ``w``, a ball's capacity is its total weight, and its centre, radius, 2-means steps and
+    Eq. 13's test are weighted."""
     X = np.asarray(X, dtype=np.float64)
+    w = np.ones(X.shape[0]) if w is None else np.asarray(w, dtype=np.float64)
     frontier = [np.arange(X.shape[0])]
     balls = []
     while frontier:
         nxt = []
         for idx in frontier:
-            children = _try_split(X, idx, min_capacity, capacity_mode, split_test, split_iterations)
+            children = _try_split(X, w, idx, min_capacity, capacity_mode, split_test,
+                                  split_iterations)
             if children is None:
                 balls.append(np.sort(idx))
             else:
@@ -33,11 +39,10 @@ def split(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterat
     return balls
 
 
-def _try_split(X, idx, min_capacity, capacity_mode, split_test, split_iterations):
-    m = idx.shape[0]
-    if m < max(min_capacity, 2):
+def _try_split(X, w, idx, min_capacity, capacity_mode, split_test, split_iterations):
+    if idx.shape[0] < 2 or w[idx].sum() < min_capacity:
         return None
-    c, u = ball_stats(X, idx)
+    c, u = ball_stats(X, idx, w)
     to_c = np.linalg.norm(X[idx] - c, axis=1)
     if to_c.max() == 0.0:
         return None
@@ -48,15 +53,17 @@ def _try_split(X, idx, min_capacity, capacity_mode, split_test, split_iterations
         first = ((X[idx] - s1) ** 2).sum(axis=1) <= ((X[idx] - s2) ** 2).sum(axis=1)
         if first.all() or not first.any():
             break
-        s1, s2 = X[idx[first]].mean(axis=0), X[idx[~first]].mean(axis=0)
+        s1 = np.average(X[idx[first]], axis=0, weights=w[idx[first]])
+        s2 = np.average(X[idx[~first]], axis=0, weights=w[idx[~first]])
     first = ((X[idx] - s1) ** 2).sum(axis=1) <= ((X[idx] - s2) ** 2).sum(axis=1)
     a1, a2 = idx[first], idx[~first]
     if a1.size == 0 or a2.size == 0:
         return None
-    if capacity_mode == "reject" and min(a1.size, a2.size) < min_capacity:
+    if capacity_mode == "reject" and min(w[a1].sum(), w[a2].sum()) < min_capacity:
         return None
     if split_test == "dm":
-        dm_weight = (a1.size * ball_stats(X, a1)[1] + a2.size * ball_stats(X, a2)[1]) / m
+        dm_weight = (w[a1].sum() * ball_stats(X, a1, w)[1]
+                     + w[a2].sum() * ball_stats(X, a2, w)[1]) / w[idx].sum()
         if not u > dm_weight:
             return None
     return [a1, a2]

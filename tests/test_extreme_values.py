@@ -120,15 +120,16 @@ def test_a_float32_query_against_a_float64_model_of_large_values_is_answered():
                                   gbc.predict(rows[:20].astype(np.float32).astype(np.float64)))
 
 
-def test_a_model_pickled_before_the_range_and_the_identical_flag_still_answers():
+def test_a_model_pickled_before_the_range_the_identical_flag_and_the_masses_still_answers():
     import pickle
 
     rows = np.vstack([X, np.tile(X[:1], (30, 1))])
     gbc = GranularBallClustering().fit(rows)
     expected = gbc.kneighbors(rows[:10], 5)
     old = pickle.loads(pickle.dumps(gbc))
-    del old.scale_exponent_, old.balls_.identical          # what an older version pickled
+    del old.scale_exponent_, old.balls_.identical, old.balls_.masses  # what older versions pickled
     again = pickle.loads(pickle.dumps(old))
     assert again.scale_exponent_ == 0 and again.balls_.identical.any()
+    np.testing.assert_array_equal(again.balls_.masses, gbc.balls_.sizes)
     for got, want in zip(again.kneighbors(rows[:10], 5), expected):
         np.testing.assert_array_equal(got, want)
