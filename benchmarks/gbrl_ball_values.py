@@ -1,0 +1,63 @@
+"""Which values should the balls hold? Q_hat against the true returns, for the balls built on
+stage 1's critic values (the paper's Eq. 15) and on each sample's discounted return
+(``ball_values="return"``), from the same stage 1 checkpoints.
+
+It reads the stage 1 checkpoints that ``benchmarks/rl_transfer.py`` cached for a pair, rebuilds
+the balls of each with either kind of value (``Trainer.load`` with the override; the agent and
+the VAE are the checkpoint's) and scores Q_hat with ``diagnostics.diagnose`` on one probe per
+scenario (the same seed for both kinds, so both are scored on the same transitions): R^2 and
+bias against the Monte-Carlo returns, on all probe transitions and on the "exact" ones.
+
+    python benchmarks/rl_transfer.py --pairs control-large-td3 --rows zero-shot   # the checkpoints
+    python benchmarks/gbrl_ball_values.py --pairs control-large-td3 --seeds 10
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from gbrl_adapter import Trainer
+from gbrl_adapter.approximator import BALL_VALUES
+from gbrl_adapter.diagnostics import diagnose
+from gbrl_adapter.training import CHECKPOINT
+
+HERE = Path(__file__).resolve().parent
+PROBE_SEED = 50_001          # rl_transfer's probe seed (EVAL_SEED + 1)
+MEASURES = ("q_hat_r2", "q_hat_bias", "q_hat_r2_exact", "q_hat_bias_exact", "q_hat_r2_critic")
+
+
+def _ms(values):
+    values = np.asarray([v for v in values if np.isfinite(v)])
+    return f"{values.mean():.2f} ± {values.std():.2f} ({len(values)})" if len(values) else "n/a"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--pairs", nargs="+", default=["control-large-td3"])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--stage1-steps", default="10k", help="the cache's stage 1 budget tag")
+    parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer")
+    args = parser.parse_args()
+    for pair in args.pairs:
+        rows = {}
+        for seed in range(args.seeds):
+            checkpoint = args.cache / f"{pair}_{args.stage1_steps}" / "stage1" / f"seed{seed}" / CHECKPOINT
+            if not checkpoint.exists():
+                print(f"{checkpoint}: missing, seed {seed} skipped")
+                continue
+            for kind in BALL_VALUES:
+                trainer = Trainer.load(checkpoint, overrides={"ball_values": kind})
+                for scenario, env_id in (("simple", trainer.simple_id), ("complex", trainer.complex_id)):
+                    d = diagnose(trainer, PROBE_SEED, env_id)["ball"]
+                    rows.setdefault((kind, scenario), []).append(d)
+        print(f"\n### {pair}: Q_hat of the balls (ball scope) against the Monte-Carlo returns\n")
+        print("| ball values | probe in | seeds | " + " | ".join(MEASURES) + " |")
+        print("|---|---|---:|" + "---:|" * len(MEASURES))
+        for (kind, scenario), ds in rows.items():
+            print(f"| {kind} | {scenario} | {len(ds)} | "
+                  + " | ".join(_ms([d[m] for d in ds]) for m in MEASURES) + " |")
+
+
+if __name__ == "__main__":
+    main()
