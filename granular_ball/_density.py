@@ -1,14 +1,15 @@
 """Numba kernels for the density merge of granular balls: HDBSCAN's excess-of-mass clusters
-(Campello et al. 2013) over the balls, each ball a point of mass |ball| at its centre.
+(Campello et al. 2013) over the balls, each ball a point at its centre whose mass is its row
+count, or its total sample weight.
 
 The paper's merge (Eq. 14) joins overlapping balls; on touching clusters and in more than a few
 dimensions nearly every ball overlaps its neighbours and the clusters chain into one. Here a
-ball's core distance is its radius u when it holds ``min_samples`` rows, else the distance to
+ball's core distance is its radius u when its mass reaches ``min_samples``, else the distance to
 the nearest ball centre at which its neighbours' masses reach ``min_samples``. The balls' graph
 links each ball to its k nearest ball centres with the mutual-reachability weight
 max(|c_i - c_j|, core_i, core_j); its minimum spanning forest is the single-linkage hierarchy,
-condensed with ``min_cluster_size`` rows, and the clusters of largest stability
-sum_b |b| (lambda_b - lambda_birth), lambda = 1 / distance, are kept. Balls left outside every
+condensed with ``min_cluster_size`` of mass, and the clusters of largest stability
+sum_b mass_b (lambda_b - lambda_birth), lambda = 1 / distance, are kept. Balls left outside every
 cluster (noise) join the cluster that the spanning forest reaches first from them.
 """
 
@@ -182,7 +183,7 @@ def _fall_out(node, cluster, m, left, right, ball_cluster, stack):
 def excess_of_mass(left, right, height, mass, core, min_cluster_size, floor):
     """HDBSCAN's condensed tree over the hierarchy and its excess-of-mass selection.
 
-    A split whose two sides both hold ``min_cluster_size`` rows gives birth to two clusters;
+    A split whose two sides both hold a mass of ``min_cluster_size`` gives birth to two clusters;
     a smaller side falls out of its cluster at lambda = 1 / height; a ball reached alone falls
     out at 1 / core. Distances are floored at ``floor`` (> 0). The forest's trees are the
     children of a root cluster 0 (or, when only one is large enough, cluster 0 itself); the

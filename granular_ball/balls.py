@@ -136,8 +136,8 @@ class GranularBalls:
         return self.order[self.offsets[ball]:self.offsets[ball + 1]]
 
     def row_labels(self, n=None):
-        """Cluster of each of ``n`` input rows (default: the rows the balls hold), in input
-        order; -1 for a row no ball holds."""
+        """Cluster of each of ``n`` input rows, in input order; -1 for a row no ball holds.
+        The default n, the number of rows the balls hold, suits balls over all the input rows."""
         labels = np.full(self.order.shape[0] if n is None else n, -1, dtype=np.int64)
         labels[self.order] = np.repeat(self.ball_labels, self.sizes)
         return labels
@@ -187,8 +187,8 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     """Split the whole data set, level by level, until no ball can be split (Algorithm 2).
 
     A ball is cut between the paper's seeds after ``split_iterations`` 2-means refinements of
-    them (0: the paper's split). A node may split when it holds at least
-    ``max(min_capacity, 2)`` rows and its rows are not all identical. The nodes of a level hold
+    them (0: the paper's split). A node may split when it holds at least 2 rows of total
+    weight ``min_capacity`` or more and its rows are not all identical. The nodes of a level hold
     disjoint row ranges, so ``workers`` threads split them (default: ``_parallel.thread_count``); new
     nodes are numbered in the level's order, so the tree does not depend on how many.
     ``points`` (n, d), ``order`` (n,) and ``weights`` (n,) or None (every row weighs 1; a
@@ -384,14 +384,15 @@ def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):
     sides hold ``min_cluster_size`` rows they become two clusters; a smaller side falls out as
     noise and the larger one stays the cluster (HDBSCAN's condensed tree, opened from the top
     down). When no cluster can be opened so, the rule starts again with half the
-    ``min_cluster_size``, down to one row.
+    ``min_cluster_size``, down to 0 (a ball lighter than one row, under fractional weights, is
+    a side too).
     """
     n_nodes = m + left.shape[0]
     has_parent = np.zeros(n_nodes, dtype=bool)
     has_parent[left], has_parent[right] = True, True
     roots = np.flatnonzero(~has_parent)
     labels = np.full(m, -1, dtype=np.int64)
-    floors = sorted({max(min_cluster_size >> i, 1) for i in range(64)}, reverse=True)
+    floors = sorted({min_cluster_size >> i for i in range(64)}, reverse=True)   # down to 0
     for floor in floors:
         big = [int(t) for t in roots[np.argsort(-mass[roots], kind="stable")] if mass[t] >= floor]
         clusters = big[:n_clusters]
@@ -409,7 +410,7 @@ def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):
                     heapq.heappush(heap, (-height[c - m], c))
                 else:
                     final.append(c)
-        if len(heap) + len(final) == n_clusters or floor == 1:
+        if len(heap) + len(final) == n_clusters or floor == 0:
             break
     stack = np.empty(n_nodes + 2, dtype=np.int64)
     for label, t in enumerate(sorted([t for _, t in heap] + final)):

@@ -20,6 +20,7 @@ from .balls import (
     split_into_balls,
 )
 
+MAX_TOTAL_WEIGHT = 2.0**53   # sums of weights up to this stay exact for integers, and in range
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
 
 
@@ -162,7 +163,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             give the clusters of repeated rows. ``min_capacity``, ``min_cluster_size`` and its
             default are then in units of weight. A row of weight 0 counts as no row: the
             balls leave it out, ``kneighbors`` never returns it, and its label is its
-            ``predict``. None: every row weighs 1.
+            ``predict`` (it still counts in ``scale_exponent_``'s range). The weights may sum
+            to at most 2**53. None: every row weighs 1.
 
         Returns
         -------
@@ -181,8 +183,11 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
                                           ensure_non_negative=True)
             with np.errstate(over="ignore"):
                 total = float(weight.sum())
-            if not np.isfinite(total):
-                raise ValueError(f"sample_weight sums to {total}: scale the weights down.")
+            if not total > 0.0:            # scikit-learn before 1.9 lets all-zero weights pass
+                raise ValueError("sample_weight must have at least one positive entry.")
+            if not total <= MAX_TOTAL_WEIGHT:
+                raise ValueError(f"sample_weight sums to {total:g}, more than 2**53 (where sums "
+                                 "of weights stop being exact): scale the weights down.")
             if (weight == 0.0).any():
                 rows = np.flatnonzero(weight > 0.0)
                 weight = weight[rows]
@@ -200,7 +205,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.balls_ = balls
         self.labels_ = balls.row_labels(X.shape[0])
         if rows is not None:                      # the rows of weight 0 take their ball's label
-            left_out = self.labels_ < 0
+            left_out = np.ones(X.shape[0], dtype=bool)
+            left_out[rows] = False
             self.labels_[left_out] = balls.ball_labels[self._predict_ball(
                 np.ascontiguousarray(X[left_out], dtype=np.float64))]
         self.n_clusters_ = balls.n_clusters

@@ -1,6 +1,8 @@
 """sample_weight in GranularBallClustering.fit: the weighted kernels against the NumPy reference,
 integer weights against repeated rows, zero weights against removed rows, and bad weights."""
 
+import pickle
+
 import numpy as np
 import pytest
 import reference as ref
@@ -8,7 +10,7 @@ from helpers import ball_sets, canonical, same_partition
 from test_kernels import CASES, random_data
 
 from granular_ball import GranularBallClustering
-from granular_ball.balls import merge_by_density
+from granular_ball.balls import merge_by_density, split_tree
 
 
 def float_weights(n, seed):
@@ -50,6 +52,54 @@ def test_weighted_density_merge_matches_reference(kind, n, d, eta, min_cluster_s
     assert same_partition(got, expected)
 
 
+def test_the_density_merge_reads_the_masses():
+    """Weights that make one blob light split the clusters otherwise than its row counts do."""
+    X = random_data("blobs", 2000, 2, seed=18)
+    light = np.where(X[:, 0] > np.median(X[:, 0]), 0.05, 1.0)
+    weighted = GranularBallClustering(min_cluster_size=60).fit(X, sample_weight=light)
+    plain = GranularBallClustering(min_cluster_size=60).fit(X)
+    assert weighted.n_clusters_ > 1 and plain.n_clusters_ > 1
+    balls = weighted.balls_
+    assert not same_partition(merge_by_density(balls, 10, 60),
+                              merge_by_density(_with_masses(balls, balls.sizes), 10, 60))
+
+
+def _with_masses(balls, masses):
+    other = pickle.loads(pickle.dumps(balls))
+    other.masses = np.asarray(masses, dtype=np.float64)
+    return other
+
+
+def test_a_weighted_split_does_not_depend_on_the_number_of_workers():
+    X = random_data("blobs", 1500, 4, seed=19)
+    w = float_weights(len(X), seed=20)
+    trees = []
+    for workers in (1, 2, 5):
+        points, order, weights = X.copy(), np.arange(len(X), dtype=np.int64), w.copy()
+        trees.append(split_tree(points, order, 10, 0, 0, 3, weights, workers=workers)
+                     + (points, order, weights))
+    for other in trees[1:]:
+        for a, b in zip(trees[0], other):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_fractional_weights_reach_any_number_of_clusters():
+    """Balls lighter than one row can still be opened into clusters of their own."""
+    X = random_data("blobs", 400, 2, seed=21)
+    w = np.full(len(X), 0.3)
+    for k in (3, 14, 27):
+        gbc = GranularBallClustering(min_capacity=1, n_clusters=k).fit(X, sample_weight=w)
+        assert gbc.n_clusters_ == k
+
+
+def test_a_weighted_model_pickles():
+    X = random_data("normal", 500, 3, seed=22)
+    gbc = GranularBallClustering().fit(X, sample_weight=integer_weights(len(X), seed=23, low=0))
+    again = pickle.loads(pickle.dumps(gbc))
+    np.testing.assert_array_equal(again.balls_.masses, gbc.balls_.masses)
+    np.testing.assert_array_equal(again.predict(X), gbc.predict(X))
+
+
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 600, 2, 10), ("normal", 300, 5, 6),
                                           ("duplicates", 400, 3, 4), ("uniform", 200, 1, 5),
                                           ("blobs", 800, 8, 10)])
@@ -81,7 +131,7 @@ def test_unit_weights_are_no_weights_bit_for_bit(params):
     np.testing.assert_array_equal(plain.labels_, ones.labels_)
     np.testing.assert_array_equal(plain.balls_.centers, ones.balls_.centers)
     np.testing.assert_array_equal(plain.balls_.radii, ones.balls_.radii)
-    np.testing.assert_array_equal(plain.balls_.masses, plain.balls_.sizes)
+    np.testing.assert_array_equal(ones.balls_.masses, plain.balls_.sizes)
 
 
 def test_zero_weights_are_removed_rows():
@@ -95,7 +145,8 @@ def test_zero_weights_are_removed_rows():
         [kept[removed.balls_.members(b)] for b in range(removed.balls_.n_balls)])
     np.testing.assert_array_equal(weighted.labels_[kept], removed.labels_)
     zero = np.flatnonzero(w == 0)
-    np.testing.assert_array_equal(weighted.labels_[zero], weighted.predict(X[zero]))
+    assert len(zero) > 0 and (weighted.labels_[zero] >= 0).all()
+    np.testing.assert_array_equal(weighted.labels_[zero], removed.predict(X[zero]))
     for scope in ("ball", "cluster", "global"):
         idx = weighted.kneighbors(X[:50], 7, scope=scope, return_distance=False)
         assert (w[idx] > 0).all()
@@ -118,8 +169,9 @@ def test_one_weighted_row_and_identical_weighted_rows():
     ([1.0, np.nan, 1.0], "NaN"),
     ([1.0, np.inf, 1.0], "infinity|finite"),
     ([1.0, 1.0], r"sample_weight.shape == \(2,\), expected \(3,\)"),
-    ([0.0, 0.0, 0.0], "at least one non-zero"),
+    ([0.0, 0.0, 0.0], "at least one (non-zero|positive)"),
     ([1e308, 1e308, 1.0], "sums to inf"),
+    ([1e16, 1.0, 1.0], r"more than 2\*\*53"),
     ([[1.0, 1.0, 1.0]], "Sample weights must be 1D"),
 ])
 def test_bad_weights_are_refused_by_name(weights, message):
