@@ -2,8 +2,9 @@
 rules) against K-means with the true k, DBSCAN with its defaults on standardised data, DBSCAN with
 the eps from a grid that scores best against the true labels (oracle-tuned: it sees the labels,
 no other row does), and HDBSCAN with its defaults, on the quality suite (benchmarks/datasets.py);
-then how GB's mean ARI moves with its two size parameters, and GB given the true number of
-clusters (``n_clusters``) against the clusterers that take one.
+then how GB's mean ARI moves with its two size parameters, GB given the true number of
+clusters (``n_clusters``) against the clusterers that take one, and ``partial_fit`` over 10
+chunks against one fit.
 
     python benchmarks/quality.py             # tables into benchmarks/RESULTS.md, and printed
     python benchmarks/quality.py --no-write  # printed only
@@ -111,14 +112,42 @@ def sensitivity_table(suite):
     return "\n".join(lines)
 
 
+CHUNKS = 10
+
+
+def _chunked(X, order):
+    """The default GB fed the rows in ``CHUNKS`` chunks of ``order`` by ``partial_fit``; the
+    labels of every row by the final model's predict."""
+    gbc = GranularBallClustering()
+    for part in np.array_split(order, CHUNKS):
+        gbc.partial_fit(X[part])
+    return gbc.predict(X)
+
+
+def partial_fit_table(*suites):
+    """ARI against the truth of one fit and of partial_fit over 10 chunks (a shuffled stream,
+    and the rows in the data set's own order, which some sets sort by class)."""
+    lines = [f"**partial_fit over {CHUNKS} chunks against one fit: ARI against the true labels**",
+             "", "| data | rows | fit | chunks, shuffled | chunks - fit | chunks, in file order | "
+             "chunks - fit |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for data, X, y in [row for suite in suites for row in suite]:
+        fit = adjusted_rand_score(y, GranularBallClustering().fit_predict(X))
+        shuffled = adjusted_rand_score(y, _chunked(X, np.random.default_rng(0).permutation(len(X))))
+        in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X))))
+        lines.append(f"| {data} | {len(X)} | {fit:.2f} | {shuffled:.2f} | {shuffled - fit:+.2f} | "
+                     f"{in_order:.2f} | {in_order - fit:+.2f} |")
+    return "\n".join(lines)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = parser.parse_args()
     warnings.simplefilter("ignore", FutureWarning)
     suite = quality_suite()
-    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out_suite()),
-                                                given_k_table(suite)])
+    held_out = held_out_suite()
+    text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out),
+                                                given_k_table(suite), partial_fit_table(suite, held_out)])
     print(text)
     if not args.no_write:
         replace_section("quality", "Clustering quality: `python benchmarks/quality.py`", text)

@@ -15,7 +15,23 @@ CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FR
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
 
 
-class GranularBalls:
+class _RatioSearch:
+    """Eq. 16's search structure over a ball set's ``centers`` and ``radii``, built on first use:
+    ``ratio_tree``, the k-d tree over the centres (``_kdtree``, leaves of ``RATIO_LEAF_SIZE``
+    centres), and its depth ``ratio_depth``."""
+
+    @cached_property
+    def ratio_tree(self):
+        return _kdtree.build(np.ascontiguousarray(self.centers, dtype=np.float64),
+                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE,
+                             _kdtree.node_count(self.n_balls, RATIO_LEAF_SIZE))
+
+    @cached_property
+    def ratio_depth(self):
+        return int(_tree.tree_depth(self.ratio_tree[0], self.ratio_tree[1]))
+
+
+class GranularBalls(_RatioSearch):
     """A set of granular balls over n training rows, with the split tree that produced them.
 
     Balls are contiguous ranges of one permutation of the rows: ball ``b`` holds the input rows
@@ -53,8 +69,7 @@ class GranularBalls:
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
         node) and ``tree_cluster`` (the cluster all balls below a node share, else -1).
     ratio_tree, ratio_depth : tuple of ndarray, int
-        The k-d tree over the ball centres that Eq. 16's search runs in (``_kdtree``), with
-        leaves of ``RATIO_LEAF_SIZE`` centres, and its depth; built on first use.
+        Eq. 16's search (``_RatioSearch``).
     """
 
     def __init__(self, points, order, offsets, radii, tree_left, tree_right, tree_center,
@@ -92,16 +107,6 @@ class GranularBalls:
             self.identical = _tree.identical_balls(self.points, self.order, self.offsets)
         if "masses" not in state:                     # pickled before sample weights
             self.masses = self.sizes.astype(np.float64)
-
-    @cached_property
-    def ratio_tree(self):
-        return _kdtree.build(np.ascontiguousarray(self.centers, dtype=np.float64),
-                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE,
-                             _kdtree.node_count(self.n_balls, RATIO_LEAF_SIZE))
-
-    @cached_property
-    def ratio_depth(self):
-        return int(_tree.tree_depth(self.ratio_tree[0], self.ratio_tree[1]))
 
     def _on_leaves(self, ball_values, fill):
         out = np.full(self.tree_left.shape[0], fill, dtype=ball_values.dtype)
@@ -141,6 +146,44 @@ class GranularBalls:
         labels = np.full(self.order.shape[0] if n is None else n, -1, dtype=np.int64)
         labels[self.order] = np.repeat(self.ball_labels, self.sizes)
         return labels
+
+
+class BallSummaries(_RatioSearch):
+    """Balls without their rows: centre, radius and mass of each, from one or many chunks of
+    data (``partial_fit``). It is all that the density merge and Eq. 16's assignment read, so
+    its memory is O(M d) for M balls, whatever the number of rows they summarise.
+
+    Attributes: ``centers`` (M, d) float64, ``radii`` (M,), ``masses`` (M,), ``ball_labels``
+    (M,) after the merge, and ``ratio_tree``/``ratio_depth`` as in ``GranularBalls``.
+    """
+
+    def __init__(self, centers, radii, masses):
+        self.centers = np.ascontiguousarray(centers, dtype=np.float64)
+        self.radii = np.ascontiguousarray(radii, dtype=np.float64)
+        self.masses = np.ascontiguousarray(masses, dtype=np.float64)
+        self.ball_labels = np.zeros(self.n_balls, dtype=np.int64)
+
+    @classmethod
+    def of(cls, balls):
+        """The summaries of a ``GranularBalls`` or ``BallSummaries``."""
+        return cls(balls.centers, balls.radii, balls.masses)
+
+    def joined(self, other):
+        """These balls and ``other``'s, in that order (labels reset)."""
+        return BallSummaries(np.concatenate([self.centers, other.centers]),
+                             np.concatenate([self.radii, other.radii]),
+                             np.concatenate([self.masses, other.masses]))
+
+    def set_labels(self, ball_labels):
+        self.ball_labels = ball_labels
+
+    @property
+    def n_balls(self):
+        return self.centers.shape[0]
+
+    @property
+    def n_clusters(self):
+        return int(self.ball_labels.max()) + 1 if self.n_balls else 0
 
 
 def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0,
@@ -310,11 +353,12 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres, faster
     here than its default 16), ``QUERY_ROWS`` balls at a time, so that its int64 ids never exist
     for all balls at once; from there on the block search of ``_knn``: a k-d tree prunes well in
-    a few dimensions and poorly in many, where the blocks' matrix products win."""
+    a few dimensions and poorly in many, where the blocks' matrix products win. The blocks are
+    subtrees of the split tree, so balls without one (``BallSummaries``) take cKDTree always."""
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
     idx = np.empty((m, k + 1), dtype=np.int32 if m < 2**31 else np.int64)
-    if centers.shape[1] < BLOCK_SEARCH_FEATURES:
+    if centers.shape[1] < BLOCK_SEARCH_FEATURES or not isinstance(balls, GranularBalls):
         # Imported here, not at the top: scipy.spatial is a large part of the import time.
         from scipy.spatial import cKDTree
 

@@ -16,6 +16,8 @@ from .balls import (
     GRAPH_NEIGHBORS,
     MERGE_RULES,
     SPLIT_TESTS,
+    BallSummaries,
+    GranularBalls,
     merge_balls,
     split_into_balls,
 )
@@ -100,8 +102,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     n_clusters_ : int
         Number of clusters found.
     balls_ : GranularBalls
-        The balls: ``centers``, ``radii``, ``sizes``, ``members(b)``, ``ball_labels``, in the
-        units of ``X * 2**scale_exponent_``.
+        The balls: ``centers``, ``radii``, ``sizes``, ``masses``, ``members(b)``,
+        ``ball_labels``, in the units of ``X * 2**scale_exponent_``; after ``partial_fit``, a
+        ``BallSummaries`` (centres, radii, masses and labels, no rows).
     scale_exponent_ : int
         0, unless the rows lie beyond the range where squared distances stay finite and nonzero
         (about 1e-120 to 1e120 in float64, 1e-15 to 1e18 in float32): the balls are then built on
@@ -177,6 +180,58 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X = validate_data(self, X, dtype=[np.float64, np.float32], order="C")
         self.scale_exponent_ = safe_exponent(X)
         X = scaled(X, self.scale_exponent_)
+        balls, rows, total = self._split(X, sample_weight)
+        self._merge(balls, total)
+        self.balls_ = balls
+        self.labels_ = self._row_labels(balls, X, rows)
+        return self
+
+    def partial_fit(self, X, y=None, sample_weight=None):
+        """Add a chunk of rows: split it into balls, add them to the balls of the chunks before
+        (or of ``fit``), and merge all the balls again (the density merge).
+
+        Only the balls are kept (centre, radius and mass of each, ``balls.BallSummaries``), so
+        memory grows with the balls, not the rows; ``kneighbors`` needs the rows and is not
+        available after it. A chunk's balls never take rows of another chunk. The first call
+        fixes ``scale_exponent_``; a later chunk beyond that range is refused.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            The chunk's rows.
+        y : Ignored
+        sample_weight : array-like of shape (n_samples,), default=None
+            As in ``fit``.
+
+        Returns
+        -------
+        self : GranularBallClustering
+            ``labels_`` holds the clusters of this chunk's rows (as scikit-learn's Birch does).
+        """
+        self._validate_params()
+        if self.merge != "density":
+            raise ValueError(f"partial_fit merges the balls of all chunks by density: it needs "
+                             f"merge='density', got merge={self.merge!r} (Eq. 14's merges walk "
+                             "the split tree of one fit).")
+        first = not hasattr(self, "balls_")
+        X = validate_data(self, X, dtype=[np.float64, np.float32], order="C", reset=first)
+        if first:
+            self.scale_exponent_ = safe_exponent(X)
+        X = scaled(X, self.scale_exponent_, what="this chunk")
+        chunk, rows, total = self._split(X, sample_weight)
+        summaries = BallSummaries.of(chunk)
+        if not first:
+            total += float(self.balls_.masses.sum())
+            summaries = BallSummaries.of(self.balls_).joined(summaries)
+        self._merge(summaries, total)
+        self.balls_ = summaries
+        chunk.set_labels(summaries.ball_labels[summaries.n_balls - chunk.n_balls:])
+        self.labels_ = self._row_labels(chunk, X, rows)
+        return self
+
+    def _split(self, X, sample_weight):
+        """The balls of ``X``'s rows of positive weight (rows in the model's units), the ids of
+        those rows (None: all of them) and their total weight (``fit``'s sample_weight)."""
         weight, rows, total = None, None, X.shape[0]
         if sample_weight is not None:
             weight = _check_sample_weight(sample_weight, X, dtype=np.float64,
@@ -194,6 +249,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         balls = split_into_balls(X if rows is None else X[rows], self.min_capacity,
                                  self.capacity_mode, self.split_test, self.split_iterations,
                                  weight, rows)
+        return balls, rows, total
+
+    def _merge(self, balls, total):
+        """Merge ``balls`` (of total weight ``total``) into clusters; sets ``min_cluster_size_``
+        and ``n_clusters_``."""
+        if not total <= MAX_TOTAL_WEIGHT:
+            raise ValueError(f"the rows seen weigh {total:g} in all, more than 2**53.")
         self.min_cluster_size_ = (
             default_min_cluster_size(total, self.min_capacity)
             if self.min_cluster_size is None else self.min_cluster_size)
@@ -202,15 +264,18 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
                              "of this data; lower min_capacity or n_clusters.")
         balls.set_labels(merge_balls(balls, self.merge, self.min_capacity, self.min_cluster_size_,
                                      self.graph_neighbors, float(self.graph_eps), self.n_clusters))
-        self.balls_ = balls
-        self.labels_ = balls.row_labels(X.shape[0])
-        if rows is not None:                      # the rows of weight 0 take their ball's label
+        self.n_clusters_ = balls.n_clusters
+
+    def _row_labels(self, balls, X, rows):
+        """The cluster of each row of ``X`` from the labelled ``balls`` of its rows ``rows``
+        (None: all); a row of weight 0 takes that of its ball by Eq. 16 in ``balls_``."""
+        labels = balls.row_labels(X.shape[0])
+        if rows is not None:
             left_out = np.ones(X.shape[0], dtype=bool)
             left_out[rows] = False
-            self.labels_[left_out] = balls.ball_labels[self._predict_ball(
+            labels[left_out] = self.balls_.ball_labels[self._predict_ball(
                 np.ascontiguousarray(X[left_out], dtype=np.float64))]
-        self.n_clusters_ = balls.n_clusters
-        return self
+        return labels
 
     def __setstate__(self, state):
         if "balls_" in state:
@@ -277,6 +342,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             Training row indices.
         """
         X = self._query(X)
+        if not isinstance(self.balls_, GranularBalls):
+            raise ValueError("kneighbors searches the training rows, and a model built by "
+                             "partial_fit keeps only its balls; fit the rows to query them.")
         n_fit = self.balls_.order.shape[0]
         if not isinstance(n_neighbors, Integral) or isinstance(n_neighbors, bool) or n_neighbors < 1:
             raise ValueError(f"n_neighbors must be a positive integer, got {n_neighbors!r}.")

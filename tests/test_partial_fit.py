@@ -1,0 +1,110 @@
+"""partial_fit: chunks split into balls, the balls of all chunks merged by density; only the
+balls are kept."""
+
+import pickle
+
+import numpy as np
+import pytest
+from sklearn.datasets import make_blobs, make_moons
+from sklearn.metrics import adjusted_rand_score
+from test_kernels import random_data
+
+from granular_ball import GranularBallClustering
+from granular_ball.balls import BallSummaries
+
+
+@pytest.mark.parametrize("kind,n,d", [("blobs", 1500, 3), ("normal", 600, 5), ("duplicates", 500, 2),
+                                      ("uniform", 300, 1), ("blobs", 800, 20)])
+@pytest.mark.parametrize("params", [{}, {"capacity_mode": "reject", "min_capacity": 5},
+                                    {"n_clusters": 3}])
+def test_one_chunk_is_a_fit(kind, n, d, params):
+    X = random_data(kind, n, d, seed=31)
+    w = np.random.default_rng(32).integers(0, 3, n)
+    params = {**params, "graph_eps": 0.0}     # an exact graph: fit's and partial_fit's searches
+    for weights in (None, w):
+        fit = GranularBallClustering(**params).fit(X, sample_weight=weights)
+        chunk = GranularBallClustering(**params).partial_fit(X, sample_weight=weights)
+        np.testing.assert_array_equal(chunk.labels_, fit.labels_)
+        np.testing.assert_array_equal(chunk.balls_.centers, fit.balls_.centers)
+        np.testing.assert_array_equal(chunk.balls_.masses, fit.balls_.masses)
+        assert chunk.n_clusters_ == fit.n_clusters_
+        assert chunk.min_cluster_size_ == fit.min_cluster_size_
+
+
+@pytest.mark.parametrize("X,y", [make_blobs(20_000, centers=6, n_features=4, random_state=0),
+                                 make_moons(20_000, noise=0.06, random_state=0)])
+def test_ten_shuffled_chunks_cluster_as_one_fit(X, y):
+    fit = GranularBallClustering().fit(X)
+    stream = GranularBallClustering()
+    for part in np.array_split(np.random.default_rng(0).permutation(len(X)), 10):
+        stream.partial_fit(X[part])
+        assert adjusted_rand_score(stream.labels_, fit.labels_[part]) > 0.98
+    assert adjusted_rand_score(stream.predict(X), fit.labels_) > 0.99
+    assert abs(stream.balls_.n_balls - fit.balls_.n_balls) < 0.1 * fit.balls_.n_balls
+
+
+def test_only_the_balls_are_kept_and_chunks_add_up():
+    X = random_data("blobs", 3000, 3, seed=33)
+    stream = GranularBallClustering()
+    sizes = []
+    for part in np.array_split(np.arange(len(X)), 3):
+        before = 0 if not sizes else stream.balls_.n_balls
+        chunk_balls = GranularBallClustering().fit(X[part]).balls_
+        stream.partial_fit(X[part])
+        sizes.append(chunk_balls.n_balls)
+        assert isinstance(stream.balls_, BallSummaries) and not hasattr(stream.balls_, "points")
+        assert stream.balls_.n_balls == before + chunk_balls.n_balls
+        np.testing.assert_array_equal(stream.balls_.centers[before:], chunk_balls.centers)
+    assert stream.balls_.masses.sum() == len(X)
+    assert stream.labels_.shape == (len(part),)
+
+
+def test_partial_fit_after_fit_adds_to_its_balls():
+    X = random_data("blobs", 2000, 2, seed=34)
+    gbc = GranularBallClustering().fit(X[:1000])
+    first = gbc.balls_.n_balls
+    gbc.partial_fit(X[1000:])
+    assert gbc.balls_.n_balls > first and gbc.balls_.masses.sum() == 2000
+    assert adjusted_rand_score(gbc.predict(X), GranularBallClustering().fit_predict(X)) > 0.95
+    refit = gbc.fit(X[:1000])                      # fit starts over
+    assert refit.balls_.n_balls == first
+
+
+def test_zero_weight_rows_of_a_chunk_take_their_predict():
+    X = random_data("blobs", 1200, 3, seed=35)
+    w = np.random.default_rng(36).integers(0, 3, len(X))
+    stream = GranularBallClustering().partial_fit(X[:600], sample_weight=w[:600])
+    stream.partial_fit(X[600:], sample_weight=w[600:])
+    zero = np.flatnonzero(w[600:] == 0)
+    assert len(zero) and stream.balls_.masses.sum() == w.sum()
+    np.testing.assert_array_equal(stream.labels_[zero], stream.predict(X[600:][zero]))
+
+
+def test_a_stream_is_deterministic_and_pickles():
+    X = random_data("normal", 1000, 4, seed=37)
+    models = []
+    for _ in range(2):
+        gbc = GranularBallClustering()
+        for part in np.array_split(np.arange(len(X)), 4):
+            gbc.partial_fit(X[part])
+        models.append(gbc)
+    np.testing.assert_array_equal(models[0].predict(X), models[1].predict(X))
+    again = pickle.loads(pickle.dumps(models[0]))
+    np.testing.assert_array_equal(again.predict(X), models[0].predict(X))
+    again.partial_fit(X[:100])
+    assert again.balls_.masses.sum() == 1100
+
+
+def test_partial_fit_refuses_what_it_cannot_do():
+    X = random_data("blobs", 500, 3, seed=38)
+    with pytest.raises(ValueError, match="partial_fit merges the balls of all chunks by density"):
+        GranularBallClustering(merge="extent").partial_fit(X)
+    stream = GranularBallClustering().partial_fit(X)
+    with pytest.raises(ValueError, match="keeps only its balls"):
+        stream.kneighbors(X[:3])
+    with pytest.raises(ValueError, match="3 features"):
+        stream.partial_fit(X[:, :2])
+    with pytest.raises(ValueError, match="this chunk holds values beyond"):
+        stream.partial_fit(X * 1e160)
+    with pytest.raises(ValueError, match="n_clusters=100000 is more than"):
+        GranularBallClustering(n_clusters=100_000).partial_fit(X)
