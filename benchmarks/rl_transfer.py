@@ -15,6 +15,7 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
                 KMeans or DBSCAN in place of the balls, the VAE without its dynamics head
     gbrl-paper  GBRL without the trust region to the stage 1 policy (stage2_anchor=0): the
                 paper's stage 2, against which the default's departure is measured
+    gbrl-anchor2, gbrl-anchor10    the trust region 5 and 25 times the default's weight
     gbrl-update, gbrl-refresh, gbrl-return      design variants (value_timing="update";
                 refresh_values=True; ball_values="return", the balls hold each stage 1 sample's
                 discounted return instead of the critic's Q)
@@ -129,6 +130,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-update": ("variant: value_timing=update", {"value_timing": "update"}),
     "gbrl-refresh": ("variant: refresh_values=True", {"refresh_values": True}),
     "gbrl-return": ("variant: ball_values=return (the samples' returns)", {"ball_values": "return"}),
+    "gbrl-anchor2": ("variant: stage2_anchor=2 (a tighter trust region)", {"stage2_anchor": 2.0}),
+    "gbrl-anchor10": ("variant: stage2_anchor=10 (tighter still)", {"stage2_anchor": 10.0}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
