@@ -416,8 +416,9 @@ def late_success(result):
     return float(curve[curve[:, 0] > (1 - LATE) * curve[:, 0].max(), 1].mean())
 
 
-def report(results, figures):
-    """Markdown tables from the stored results, and one learning-curve figure per pair."""
+def report(results, figures, section="rl_transfer"):
+    """Markdown tables from the stored results, and one learning-curve figure per pair
+    (``<section>_<pair>.png``)."""
     by_pair = load_results(results)
     lines = _headline_lines(by_pair)
     for pair, rows in by_pair.items():
@@ -455,8 +456,8 @@ def report(results, figures):
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
         lines += _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows) + [""]
-        _figure(pair, rows, Path(figures) / f"rl_transfer_{pair}.png")
-        lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/rl_transfer_{pair}.png)\n")
+        _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
+        lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
     return "\n".join(lines)
 
 
@@ -698,6 +699,9 @@ def main():
     parser.add_argument("--quick", action="store_true", help="1 seed, 2000 + 2000 steps, temporary dirs")
     parser.add_argument("--no-write", action="store_true",
                         help="do not touch RESULTS.md and the figures")
+    parser.add_argument("--section", default="rl_transfer",
+                        help="the RESULTS.md section (and figure prefix) the report goes to: "
+                             "another one for results made on another CPU, whose stage 1 differs")
     args = parser.parse_args()
     _provenance()
     figures = HERE / "figures"
@@ -728,11 +732,11 @@ def main():
                     _write(path, result)
                     print(f"{tag} {row} seed {seed}: success {result['complex']['success']:.2f} "
                           f"({result['cpu_s']:.0f} CPU s)", flush=True)
-        text = report(args.results, figures)
+        text = report(args.results, figures, args.section)
         print(text)
         if not (args.quick or args.no_write):
-            replace_section("rl_transfer", "GBRL transfer against the paper's baselines: "
-                            "`python benchmarks/rl_transfer.py`", text)
+            replace_section(args.section, "GBRL transfer against the paper's baselines: "
+                            f"`python benchmarks/rl_transfer.py --section {args.section}`", text)
 
 
 if __name__ == "__main__":
