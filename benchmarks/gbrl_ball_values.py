@@ -13,9 +13,13 @@ bias against the Monte-Carlo returns, on all probe transitions and on the "exact
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_md import replace_section
 
 from gbrl_adapter import Trainer
 from gbrl_adapter.approximator import BALL_VALUES
@@ -38,7 +42,9 @@ def main():
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--stage1-steps", default="10k", help="the cache's stage 1 budget tag")
     parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer")
+    parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
     args = parser.parse_args()
+    lines = []
     for pair in args.pairs:
         rows = {}
         for seed in range(args.seeds):
@@ -51,12 +57,19 @@ def main():
                 for scenario, env_id in (("simple", trainer.simple_id), ("complex", trainer.complex_id)):
                     d = diagnose(trainer, PROBE_SEED, env_id)["ball"]
                     rows.setdefault((kind, scenario), []).append(d)
-        print(f"\n### {pair}: Q_hat of the balls (ball scope) against the Monte-Carlo returns\n")
-        print("| ball values | probe in | seeds | " + " | ".join(MEASURES) + " |")
-        print("|---|---|---:|" + "---:|" * len(MEASURES))
+        lines += [f"### {pair}: Q_hat of the balls (ball scope) against the Monte-Carlo returns",
+                  "", "| ball values | probe in | seeds | " + " | ".join(MEASURES) + " |",
+                  "|---|---|---:|" + "---:|" * len(MEASURES)]
         for (kind, scenario), ds in rows.items():
-            print(f"| {kind} | {scenario} | {len(ds)} | "
-                  + " | ".join(_ms([d[m] for d in ds]) for m in MEASURES) + " |")
+            lines.append(f"| {kind} | {scenario} | {len(ds)} | "
+                         + " | ".join(_ms([d[m] for d in ds]) for m in MEASURES) + " |")
+        lines += ["", "mean ± sd over the seeds (their number); q_hat_r2_critic: R^2 against the "
+                  "stage 1 critic's Q on the probe's pairs", ""]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        replace_section("gbrl_ball_values", "GBRL: which values the balls hold: "
+                        "`python benchmarks/gbrl_ball_values.py`", text)
 
 
 if __name__ == "__main__":
