@@ -180,7 +180,7 @@ def main():
         results.append(_in_subprocess({**base, "kind": "in-memory"}))
         for workers in (1, 2):
             results.append(_in_subprocess({**base, "kind": "dask", "workers": workers}))
-            print(report(results), flush=True)
+            _store(results, args.no_write)
         if args.large:
             store = args.store or Path(tmp) / "store"
             store.mkdir(parents=True, exist_ok=True)
@@ -189,10 +189,16 @@ def main():
             results.append(_in_subprocess({"n": args.large, "block": args.large_block, "params": params,
                                            "kind": "on disk, float32", "workers": 2,
                                            "store": str(store), "sample": args.sample}))
+            _store(results, args.no_write)
+
+
+def _store(results, no_write):
+    """The results so far: printed, and (unless ``no_write``) into results/scale.json and
+    RESULTS.md, so that an interrupted run keeps what it measured."""
     text = report(results)
-    print(text)
-    (HERE / "results" / "scale.json").write_text(json.dumps(results, indent=1))
-    if not args.no_write:
+    print(text, flush=True)
+    if not no_write:
+        (HERE / "results" / "scale.json").write_text(json.dumps(results, indent=1))
         replace_section("scale", "Past one process: `python benchmarks/scale.py`", text)
 
 
