@@ -16,10 +16,9 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
+from rl_transfer import EVAL_SEED, _ms
 
 from gbrl_adapter import Trainer
 from gbrl_adapter.approximator import BALL_VALUES
@@ -27,13 +26,8 @@ from gbrl_adapter.diagnostics import diagnose
 from gbrl_adapter.training import CHECKPOINT
 
 HERE = Path(__file__).resolve().parent
-PROBE_SEED = 50_001          # rl_transfer's probe seed (EVAL_SEED + 1)
+PROBE_SEED = EVAL_SEED + 1   # rl_transfer's probe seed
 MEASURES = ("q_hat_r2", "q_hat_bias", "q_hat_r2_exact", "q_hat_bias_exact", "q_hat_r2_critic")
-
-
-def _ms(values):
-    values = np.asarray([v for v in values if np.isfinite(v)])
-    return f"{values.mean():.2f} ± {values.std():.2f} ({len(values)})" if len(values) else "n/a"
 
 
 def main():
@@ -63,7 +57,7 @@ def main():
         for (kind, scenario), ds in rows.items():
             lines.append(f"| {kind} | {scenario} | {len(ds)} | "
                          + " | ".join(_ms([d[m] for d in ds]) for m in MEASURES) + " |")
-        lines += ["", "mean ± sd over the seeds (their number); q_hat_r2_critic: R^2 against the "
+        lines += ["", "mean ± sd over the seeds; q_hat_r2_critic: R^2 against the "
                   "stage 1 critic's Q on the probe's pairs", ""]
     text = "\n".join(lines)
     print(text)

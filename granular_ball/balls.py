@@ -164,15 +164,11 @@ class BallSummaries(_RatioSearch):
         self.ball_labels = np.zeros(self.n_balls, dtype=np.int64)
 
     @classmethod
-    def of(cls, balls):
-        """The summaries of a ``GranularBalls`` or ``BallSummaries``."""
-        return cls(balls.centers, balls.radii, balls.masses)
-
-    def joined(self, other):
-        """These balls and ``other``'s, in that order (labels reset)."""
-        return BallSummaries(np.concatenate([self.centers, other.centers]),
-                             np.concatenate([self.radii, other.radii]),
-                             np.concatenate([self.masses, other.masses]))
+    def joined(cls, parts):
+        """The summaries of the balls of ``parts`` (``GranularBalls`` or ``BallSummaries``), in
+        that order (labels reset)."""
+        return cls(*(np.concatenate([getattr(p, name) for p in parts])
+                     for name in ("centers", "radii", "masses")))
 
     def set_labels(self, ball_labels):
         self.ball_labels = ball_labels

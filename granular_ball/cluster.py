@@ -219,10 +219,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             self.scale_exponent_ = safe_exponent(X)
         X = scaled(X, self.scale_exponent_, what="this chunk")
         chunk, rows, total = self._split(X, sample_weight)
-        summaries = BallSummaries.of(chunk)
         if not first:
             total += float(self.balls_.masses.sum())
-            summaries = BallSummaries.of(self.balls_).joined(summaries)
+        summaries = BallSummaries.joined([chunk] if first else [self.balls_, chunk])
         self._merge(summaries, total)
         self.balls_ = summaries
         chunk.set_labels(summaries.ball_labels[summaries.n_balls - chunk.n_balls:])

@@ -74,7 +74,10 @@ class DaskGranularBallClustering(GranularBallClustering):
         params = self.get_params()
         parts = dask.compute(*[dask.delayed(_block_balls)(block, weight, params)
                                for block, weight in zip(blocks, weights)])
-        balls = _joined([summaries for summaries, _ in parts if summaries is not None])
+        blocks_balls = [summaries for summaries, _ in parts if summaries is not None]
+        if not blocks_balls:
+            raise ValueError("X holds no row of positive weight.")
+        balls = BallSummaries.joined(blocks_balls)
         self._merge(balls, float(sum(total for _, total in parts)))
         self.balls_ = balls
         self.labels_ = self.predict(X)
@@ -112,15 +115,7 @@ def _block_balls(block, weight, params):
         return None, 0.0
     block = scaled(block, 0, what="a block of X")
     balls, _, total = GranularBallClustering(**params)._split(block, weight)
-    return BallSummaries.of(balls), total
-
-
-def _joined(parts):
-    if not parts:
-        raise ValueError("X holds no row of positive weight.")
-    return BallSummaries(np.concatenate([p.centers for p in parts]),
-                         np.concatenate([p.radii for p in parts]),
-                         np.concatenate([p.masses for p in parts]))
+    return BallSummaries.joined([balls]), total
 
 
 def _fitted_copy(model):

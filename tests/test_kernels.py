@@ -43,10 +43,15 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("kind,n,d,eta", CASES)
-@pytest.mark.parametrize("capacity_mode", ["reject", "freeze"])
-@pytest.mark.parametrize("split_test", ["dm", "none"])
-@pytest.mark.parametrize("iterations", [0, 3])
+def split_grid(test):
+    """Every case of ``CASES`` with every capacity mode, split test and number of 2-means steps."""
+    for name, values in (("iterations", [0, 3]), ("split_test", ["dm", "none"]),
+                         ("capacity_mode", ["reject", "freeze"]), ("kind,n,d,eta", CASES)):
+        test = pytest.mark.parametrize(name, values)(test)
+    return test
+
+
+@split_grid
 def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test, iterations):
     X = random_data(kind, n, d, seed=n + d)
     gbc = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import reference as ref
 from helpers import ball_sets, canonical, same_partition
-from test_kernels import CASES, random_data
+from test_kernels import CASES, random_data, split_grid
 
 from granular_ball import GranularBallClustering
 from granular_ball.balls import merge_by_density, split_tree
@@ -21,10 +21,7 @@ def integer_weights(n, seed, low=1):
     return np.random.default_rng(seed).integers(low, 4, n)
 
 
-@pytest.mark.parametrize("kind,n,d,eta", CASES)
-@pytest.mark.parametrize("capacity_mode", ["reject", "freeze"])
-@pytest.mark.parametrize("split_test", ["dm", "none"])
-@pytest.mark.parametrize("iterations", [0, 3])
+@split_grid
 def test_weighted_split_matches_reference(kind, n, d, eta, capacity_mode, split_test, iterations):
     X = random_data(kind, n, d, seed=n + d)
     w = float_weights(n, seed=n)
