@@ -16,6 +16,9 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     gbrl-paper  GBRL without the trust region to the stage 1 policy (stage2_anchor=0): the
                 paper's stage 2, against which the default's departure is measured
     gbrl-anchor2, gbrl-anchor10    the trust region 5 and 25 times the default's weight
+    gbrl-guard  stage 2's guard (stage2_guard=10): the deployed policy is the best of pi_1 and
+                the policies at each rebuild, scored on 10 greedy episodes by the balls' r_hat;
+                its result stores the scores and the guard's extra environment steps
     gbrl-update, gbrl-refresh, gbrl-return      design variants (value_timing="update";
                 refresh_values=True; ball_values="return", the balls hold each stage 1 sample's
                 discounted return instead of the critic's Q)
@@ -132,6 +135,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-return": ("variant: ball_values=return (the samples' returns)", {"ball_values": "return"}),
     "gbrl-anchor2": ("variant: stage2_anchor=2 (a tighter trust region)", {"stage2_anchor": 2.0}),
     "gbrl-anchor10": ("variant: stage2_anchor=10 (tighter still)", {"stage2_anchor": 10.0}),
+    "gbrl-guard": ("variant: stage2_guard=10 (deploys the best policy by the balls' r_hat)",
+                   {"stage2_guard": 10}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -316,6 +321,8 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             trainer.finetune()
             result.update(clock.read())
             result["policy_change"] = policy_change(trainer, before)
+            if trainer.guard is not None:
+                result["guard"] = {"history": trainer.guard.history, "steps": trainer.guard.steps}
             result["curve"] = _curve(run_dir, trainer.complex_id)
     result["config"] = dataclasses.asdict(trainer.config)
     result["saturated"] = saturated_on_stage1_states(trainer)

@@ -70,6 +70,9 @@ HELP = {
     "value_timing": "label a transition when it is used (update) or when collected (collect)",
     "stage2_anchor": "stage 2 (reward-free): weight of a trust region to the stage 1 policy, "
                      "(pi - pi_1)^2 against Q / mean|Q| for DDPG/TD3, KL(pi_1 || pi) for PPO; 0: the paper's",
+    "stage2_guard": "stage 2 (reward-free): greedy episodes by which, at every rebuild, the current "
+                    "policy and the best so far are scored on the balls' r_hat; the best is deployed "
+                    "at the end (0: off, the paper's)",
     "ball_values": "Eq. 15's value of a stage 1 sample: critic (its Q(s, a), the paper) or return (the "
                    "discounted return that followed it, bootstrapped at a time limit)",
     "refresh_values": "rebuild the balls on all of D* with the critic's current values, instead of "

@@ -24,7 +24,8 @@ AT_LEAST = {  # integer settings: the smallest allowed value
     "seed": 0, "threads": 1, "pretrain_steps": 1, "finetune_steps": 0, "learning_starts": 0,
     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "batch_size": 1, "buffer_size": 1,
     "rollout_steps": 1, "latent_dim": 1, "vae_hidden": 1, "vae_every": 1, "vae_steps": 1,
-    "min_capacity": 1, "ball_split_iterations": 0, "n_neighbors": 1, "rebuild_every": 1}
+    "min_capacity": 1, "ball_split_iterations": 0, "n_neighbors": 1, "rebuild_every": 1,
+    "stage2_guard": 0}
 NON_NEGATIVE = ("exploration_noise", "preact_penalty", "preact_limit", "kl_weight", "beta",
                 "stage2_anchor")
 POSITIVE = ("vae_lr", "actor_lr", "critic_lr")    # the last two may be None: the algorithm's own
@@ -97,6 +98,9 @@ class Config:
     # stage 2's trust region to the stage 1 policy (a departure from the paper; 0: Eq. 4 as is):
     # DDPG/TD3 weigh mean((pi - pi_1)^2) against Q / mean|Q| (TD3+BC's alpha 2.5), PPO KL(pi_1 || pi)
     stage2_anchor: float = 0.4
+    # stage 2's guard (a departure from the paper; 0: off): greedy episodes by which, at every
+    # rebuild, the current policy and the best so far are scored on the balls' r_hat (guard.py)
+    stage2_guard: int = 0
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):

@@ -40,6 +40,7 @@ from .agents import AGENTS
 from .approximator import ObservationEncoder, ValueApproximator
 from .buffers import ReplayBuffer, discounted_returns
 from .config import Config, with_predated
+from .guard import PolicyGuard, greedy_episode
 from .labels import EnvironmentLabels, for_stage
 from .runfiles import CHECKPOINT, CONFIG, prepare_run_dir, write_atomically, write_text
 from .scenarios import action_spec, check_pair, make_env, resolve, to_env_action
@@ -52,6 +53,7 @@ STAGES = ("pretrain", "finetune", "done")
 EPISODE_SEED_STRIDE = 100_003   # training episode e of run seed s starts from seed s * stride + e
 TRAINING_EVAL_SEED = 10_000     # the evaluations during training: this + the run's seed
 REPORT_EVAL_SEED = 20_000       # the gbrl command's tables: this + the run's seed
+GUARD_SEED = 30_000             # the stage 2 guard's scoring episodes: this + the run's seed
 
 
 def evaluate(agent, env_id, episodes, seed):
@@ -62,22 +64,9 @@ def evaluate(agent, env_id, episodes, seed):
     It reads the environment's reward and success, for reporting only; nothing flows back.
     """
     env = make_env(env_id)
-    returns, successes, lengths = [], [], []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        total, done, length, success = 0.0, False, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(to_env_action(agent.act(obs), env))
-            total += float(reward)
-            length += 1
-            success = success or bool(info.get("success", terminated and reward > 0))
-            done = terminated or truncated
-        returns.append(total)
-        successes.append(success)
-        lengths.append(length)
+    played = [greedy_episode(agent, env, seed + episode) for episode in range(episodes)]
     env.close()
-    return {"success": float(np.mean(successes)), "return": float(np.mean(returns)),
-            "length": float(np.mean(lengths))}
+    return {key: float(np.mean([p[key] for p in played])) for key in ("success", "return", "length")}
 
 
 class RunLog:
@@ -155,6 +144,10 @@ class Trainer:
         self.log = RunLog(self.run_dir)
         self.progress = progress
         self._obs = None
+        # stage 2's guard (guard.py): reward-free stage 2 only, like the trust region
+        self.guard = (PolicyGuard(config.stage2_guard, GUARD_SEED + config.seed)
+                      if config.stage2_guard and not config.finetune_reward else None)
+        self._guard_env = None
 
     # -- pieces ---------------------------------------------------------------------------
     def env_ids(self):
@@ -306,10 +299,14 @@ class Trainer:
         reward_free = not self.config.finetune_reward
         if self.step == 0 and reward_free:
             self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
+            if self.guard is not None:
+                self.guard.start(self.agent)
         env = self.complex_env if reward_free else make_env(self.complex_id)
         labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing)
         with self._saved_on_interrupt():
             loop(env, self.complex_id, steps, labels)
+        if self.guard is not None:
+            self.guard.deploy(self.agent)
         self.stage = "done"
         if self.run_dir is not None:
             self.save()
@@ -378,17 +375,33 @@ class Trainer:
             data["rewards"][part], data["next_values"][part] = r_hat, q_hat
 
     def _schedule(self, labels):
-        """Stage 1's VAE updates; the reward-free stage 2's rebuilds of the VAE and the balls."""
+        """Stage 1's VAE updates; the reward-free stage 2's rebuilds of the VAE and the balls,
+        each followed by the guard's check, which also comes at stage 2's last step."""
         c = self.config
         if self.stage == "pretrain" and self.step % c.vae_every == 0:
             self.train_vae()
-        if labels.from_balls and self.step % c.rebuild_every == 0:
-            with self._unsaved():
+        rebuild = labels.from_balls and self.step % c.rebuild_every == 0
+        guard = labels.from_balls and self.guard is not None and (rebuild or self.step == c.finetune_steps)
+        if not (rebuild or guard):
+            return
+        with self._unsaved():
+            if rebuild:
                 if c.refresh_values:
                     self.label_new_samples()
                 self.train_vae()
                 self.build_balls()
                 labels.rebuilt(self)
+            if guard:
+                self._check_guard()
+
+    def _check_guard(self):
+        """Score the current policy and the champion on the balls (``guard.PolicyGuard``)."""
+        if self._guard_env is None:
+            self._guard_env = make_env(self.complex_id, hide_reward=True)
+        switched = self.guard.check(self, self._guard_env)
+        last = self.guard.history[-1]
+        self.log.write(stage=self.stage, step=self.step, event="guard-switch" if switched else "guard",
+                       env=self.complex_id, **{"return": last["current"]})
 
     def _on_policy(self, env, env_id, steps, labels, warmup=False):
         agent = self.agent
@@ -434,7 +447,8 @@ class Trainer:
                 "encoder": self.encoder.state_dict(), "replay": self.replay.state_dict(),
                 "dstar": self.dstar.state_dict(), "rng": self.rng.bit_generator.state,
                 "approximator": self.approximator.regressor,
-                "values": getattr(self, "_values", None)}
+                "values": getattr(self, "_values", None),
+                "guard": None if self.guard is None else self.guard.state_dict()}
 
     def save(self, path=None):
         """Write the checkpoint atomically and durably (``runfiles.write_atomically``)."""
@@ -511,6 +525,8 @@ class Trainer:
         self.stage, self.step, self.episodes = state["stage"], state["step"], state["episodes"]
         self.stage1_size, self.labelled = state["stage1_size"], state["labelled"]
         self.rng.bit_generator.state = state["rng"]
+        if self.guard is not None and state.get("guard") is not None:
+            self.guard.load_state_dict(state["guard"])
 
 
 # Settings a loaded checkpoint may change: budgets, reporting, and what only stage 2 reads (so
@@ -518,7 +534,7 @@ class Trainer:
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
-FRESH_STAGE2_KEYS = {"stage2_anchor"}   # set when stage 2 starts: changeable only before then
+FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

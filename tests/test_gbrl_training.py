@@ -60,7 +60,8 @@ def finetune_from(checkpoint, **overrides):
     return trainer
 
 
-@pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True}])
+@pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True},
+                                    {"stage2_guard": 2}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -359,3 +360,80 @@ def test_ball_values_return_needs_episode_ends_and_stage1_rewards(stage1, tmp_pa
     assert Trainer.load(tmp_path / "old.pt").config.ball_values == "critic"
     with pytest.raises(ValueError, match="episode ends"):
         Trainer.load(tmp_path / "old.pt", overrides={"ball_values": "return"})
+
+
+# -- stage 2's guard (guard.py) ------------------------------------------------------------------
+GUARDED = {"stage2_guard": 2, "finetune_steps": 300}   # checks at the rebuild (200) and the end (300)
+
+
+def actor_state(agent):
+    return [p.detach().clone() for p in agent.actor.parameters()]
+
+
+def test_the_guard_scores_with_the_summed_r_hat_of_greedy_episodes(stage1):
+    """estimated_return against a hand-played episode behind the reward wall, labelled by the balls."""
+    from gbrl_adapter.guard import PolicyGuard
+    from gbrl_adapter.scenarios import make_env, to_env_action
+
+    trainer = Trainer.load(stage1)
+    env = make_env(trainer.complex_id, hide_reward=True)
+    guard = PolicyGuard(episodes=2, seed=77)
+    expected = []
+    for episode in range(2):
+        obs, _ = env.reset(seed=77 + episode)
+        sums, done = 0.0, False
+        while not done:
+            action = trainer.agent.act(obs)
+            r_hat, _ = trainer.label(obs[None], np.asarray(action).reshape(1, -1))
+            sums += float(r_hat[0])
+            obs, reward, terminated, truncated, _ = env.step(to_env_action(action, env))
+            assert reward == 0.0
+            done = terminated or truncated
+        expected.append(sums)
+    assert guard.estimated_return(trainer, trainer.agent, env) == pytest.approx(np.mean(expected), rel=1e-6)
+    assert guard.steps > 0
+
+
+def test_the_guard_deploys_the_best_scored_policy(stage1, monkeypatch):
+    """Scripted scores: the policy of the check at step 200 wins, the one at 300 loses; the
+    deployed actor is the one of step 200, and without any win it is stage 1's."""
+    from gbrl_adapter.guard import PolicyGuard
+
+    scores = iter([5.0, 0.0, 1.0, 5.0])       # (current, champion) at step 200, then at 300
+    seen = {}
+    original = PolicyGuard.check
+
+    def check(self, trainer, env):
+        seen[trainer.step] = actor_state(trainer.agent)
+        return original(self, trainer, env)
+
+    monkeypatch.setattr(PolicyGuard, "estimated_return", lambda self, trainer, agent, env: next(scores))
+    monkeypatch.setattr(PolicyGuard, "check", check)
+    trainer = finetune_from(stage1, **GUARDED)
+    assert [(h["step"], h["switched"]) for h in trainer.guard.history] == [(200, True), (300, False)]
+    assert_same(actor_state(trainer.agent), seen[200])
+    assert not all(torch.equal(a, b) for a, b in zip(seen[200], seen[300]))
+
+    scores = iter([0.0, 0.0, -1.0, 0.0])      # ties keep the champion: pi_1 throughout
+    pi_1 = actor_state(Trainer.load(stage1).agent)
+    assert_same(actor_state(finetune_from(stage1, **GUARDED).agent), pi_1)
+
+
+def test_the_guard_is_off_by_default_and_with_the_reward(stage1):
+    assert Trainer.load(stage1).guard is None
+    assert Trainer.load(stage1, overrides={**GUARDED, "finetune_reward": True}).guard is None
+
+
+def test_the_guard_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
+    trainer = Trainer.load(stage1, run_dir=tmp_path, overrides={**GUARDED, "finetune_steps": 200})
+    trainer.finetune()
+    trainer.stage = "finetune"                   # as if saved at step 200 of 300, after its check
+    trainer.save()
+    resumed = Trainer.load(tmp_path / CHECKPOINT, overrides={"finetune_steps": 300})
+    assert resumed.guard.history == trainer.guard.history and resumed.guard.steps == trainer.guard.steps
+    assert_same([torch.as_tensor(v) for v in resumed.guard.champion["modules"]["actor"].values()],
+                [torch.as_tensor(v) for v in trainer.guard.champion["modules"]["actor"].values()])
+    resumed.finetune()
+    assert [h["step"] for h in resumed.guard.history] == [200, 300]
+    with pytest.raises(ValueError, match="made with stage2_guard=2"):
+        Trainer.load(tmp_path / CHECKPOINT, overrides={"stage2_guard": 3})
