@@ -2,13 +2,14 @@
 
 A departure from the paper (``stage2_guard`` episodes; 0 turns it off, Algorithm 1 as printed).
 Without a reward, nothing tells stage 2 when its updates make the policy worse. The guard asks
-the balls: at every rebuild of stage 2 it plays ``episodes`` greedy episodes of the current
-policy and of the best one so far (the champion, at first the stage 1 policy pi_1) in the complex
-scenario, behind the same reward wall as training, from the same seeded starts, and sums r_hat
-(Eq. 15-16) along each. The current policy becomes the champion only when its mean estimated
-return is strictly higher; at the end of stage 2 the champion is deployed. Both are scored with
-the balls of the moment, so a rebuild never compares numbers from two segmentations. The
-episodes are extra environment steps (counted in ``steps``), not training data.
+the balls of stage 1: at every rebuild of stage 2 (and at its last step) it plays ``episodes``
+greedy episodes of the current policy in the complex scenario, behind the same reward wall as
+training, from the same seeded starts each time, and sums r_hat (Eq. 15-16) along each. The
+current policy becomes the champion (at first the stage 1 policy pi_1) when its mean estimated
+return is strictly higher than the champion's; at the end of stage 2 the champion is deployed.
+The scores come from a frozen copy of the VAE and balls that stage 1 left, not from stage 2's
+rebuilds, so that every score is on one scale: one policy scores the same at every check. The
+episodes are extra environment steps (``steps``), not training data.
 """
 
 import copy
@@ -37,12 +38,19 @@ def greedy_episode(agent, env, seed):
 
 
 class PolicyGuard:
-    """The champion policy (an agent's ``state_dict``), the scores and the steps spent scoring;
-    episode e of every score starts from ``env.reset(seed + e)``."""
+    """The champion policy (an agent's ``state_dict``) and its score, the frozen stage 1
+    approximator that scores, the history of checks and the steps spent scoring; episode e of
+    every score starts from ``env.reset(seed + e)``."""
 
     def __init__(self, episodes, seed):
         self.episodes, self.seed = int(episodes), int(seed)
-        self.champion, self.history, self.steps = None, [], 0
+        self.champion = self.champion_score = self.estimator = None
+        self.history, self.steps = [], 0
+
+    def start(self, trainer):
+        """At stage 2's start: pi_1 is the champion, the VAE and balls of now the estimator."""
+        self.champion = copy.deepcopy(trainer.agent.state_dict())
+        self.estimator = trainer.approximator_copy()
 
     def estimated_return(self, trainer, agent, env):
         """Mean over the guard's episodes of the summed r_hat of ``agent``'s greedy episodes."""
@@ -50,25 +58,23 @@ class PolicyGuard:
         for episode in range(self.episodes):
             played = greedy_episode(agent, env, self.seed + episode)
             self.steps += played["length"]
-            r_hat, _ = trainer.label(played["obs"], played["actions"].reshape(played["length"], -1))
+            actions = played["actions"].reshape(played["length"], -1)
+            r_hat, _ = trainer.label(played["obs"], actions, self.estimator)
             scores.append(float(np.sum(r_hat)))
         return float(np.mean(scores))
 
-    def start(self, agent):
-        """The stage 1 policy pi_1 is the first champion."""
-        self.champion = copy.deepcopy(agent.state_dict())
-
     def check(self, trainer, env):
-        """Score the current policy and the champion with the current balls; keep the better."""
+        """Score the current policy; it becomes the champion when it scores strictly higher."""
+        if self.champion_score is None:
+            champion = copy.deepcopy(trainer.agent)
+            champion.load_state_dict(self.champion)
+            self.champion_score = self.estimated_return(trainer, champion, env)
         current = self.estimated_return(trainer, trainer.agent, env)
-        champion_agent = copy.deepcopy(trainer.agent)
-        champion_agent.load_state_dict(self.champion)
-        best = self.estimated_return(trainer, champion_agent, env)
-        switched = current > best
+        switched = current > self.champion_score
+        self.history.append({"step": trainer.step, "current": current,
+                             "champion": self.champion_score, "switched": switched})
         if switched:
-            self.champion = copy.deepcopy(trainer.agent.state_dict())
-        self.history.append({"step": trainer.step, "current": current, "champion": best,
-                             "switched": switched})
+            self.champion, self.champion_score = copy.deepcopy(trainer.agent.state_dict()), current
         return switched
 
     def deploy(self, agent):
@@ -76,8 +82,14 @@ class PolicyGuard:
         agent.load_state_dict(self.champion)
 
     def state_dict(self):
-        return {"episodes": self.episodes, "seed": self.seed, "champion": self.champion,
-                "history": list(self.history), "steps": self.steps}
+        """The guard's state once stage 2 has started (None before)."""
+        if self.champion is None:
+            return None
+        return {"champion": self.champion, "champion_score": self.champion_score,
+                "history": list(self.history), "steps": self.steps,
+                "encoder": self.estimator.encoder.state_dict(), "regressor": self.estimator.regressor}
 
-    def load_state_dict(self, state):
-        self.champion, self.history, self.steps = state["champion"], list(state["history"]), state["steps"]
+    def load_state_dict(self, state, trainer):
+        self.champion, self.champion_score = state["champion"], state["champion_score"]
+        self.history, self.steps = list(state["history"]), state["steps"]
+        self.estimator = trainer.approximator_copy(state["encoder"], state["regressor"])

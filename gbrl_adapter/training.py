@@ -27,6 +27,7 @@ step, on which its lambda-returns bootstrap), so ``value_timing`` does not apply
 """
 
 import contextlib
+import copy
 import csv
 import dataclasses
 import time
@@ -119,19 +120,9 @@ class Trainer:
         if self.discrete:
             kwargs["discrete"] = True
         self.agent = AGENTS[config.algo](obs_dim, n_actions, **kwargs)
-        if config.representation == "observation":
-            self.encoder = ObservationEncoder()
-        else:
-            self.encoder = LatentEncoder(obs_dim, n_actions, latent_dim=config.latent_dim,
-                                         hidden=config.vae_hidden, dynamics=not config.vanilla_vae,
-                                         lr=config.vae_lr, kl_weight=config.kl_weight, beta=config.beta,
-                                         scale_delta=config.scale_delta,
-                                         reduction=config.vae_reduction,
-                                         conditional=config.conditional_decoder,
-                                         batch_size=config.batch_size, seed=config.seed,
-                                         device=config.device)
-        self._n_actions = n_actions
-        self.approximator = self._new_approximator()
+        self._obs_dim, self._n_actions = obs_dim, n_actions
+        self.encoder = self._new_encoder()
+        self.approximator = self._new_approximator(self.encoder)
         self.replay = ReplayBuffer(obs_dim, stored_action_dim, config.buffer_size)
         self.dstar = ReplayBuffer(obs_dim, stored_action_dim, None)
         self.stage1_size = 0          # D*[:stage1_size] came from the simple scenario, with reward
@@ -154,9 +145,19 @@ class Trainer:
         """The simple and the complex scenario's ids, once each (a positive control uses one)."""
         return tuple(dict.fromkeys((self.simple_id, self.complex_id)))
 
-    def _new_approximator(self):
+    def _new_encoder(self):
         c = self.config
-        return ValueApproximator(self.encoder, segmenter=c.segmenter, n_neighbors=c.n_neighbors,
+        if c.representation == "observation":
+            return ObservationEncoder()
+        return LatentEncoder(self._obs_dim, self._n_actions, latent_dim=c.latent_dim,
+                             hidden=c.vae_hidden, dynamics=not c.vanilla_vae, lr=c.vae_lr,
+                             kl_weight=c.kl_weight, beta=c.beta, scale_delta=c.scale_delta,
+                             reduction=c.vae_reduction, conditional=c.conditional_decoder,
+                             batch_size=c.batch_size, seed=c.seed, device=c.device)
+
+    def _new_approximator(self, encoder):
+        c = self.config
+        return ValueApproximator(encoder, segmenter=c.segmenter, n_neighbors=c.n_neighbors,
                                  scope=c.scope, min_capacity=c.min_capacity,
                                  capacity_mode=c.ball_capacity_mode, merge=c.ball_merge,
                                  split_iterations=c.ball_split_iterations,
@@ -178,9 +179,25 @@ class Trainer:
         self.log.write(stage=self.stage, step=self.step, event="vae", vae_loss=parts.get("total"))
         return parts
 
-    def label(self, obs, actions):
-        """(r_hat, Q_hat) of a batch of pairs from the balls (Eq. 15)."""
-        return self.approximator.predict(obs, self.vae_actions(actions))
+    def label(self, obs, actions, approximator=None):
+        """(r_hat, Q_hat) of a batch of pairs from the balls (Eq. 15): the current ones, or those
+        of ``approximator``."""
+        approximator = self.approximator if approximator is None else approximator
+        return approximator.predict(obs, self.vae_actions(actions))
+
+    def approximator_copy(self, encoder_state=None, regressor=None):
+        """A frozen approximator: the current VAE and balls, or the given ones (a checkpoint's;
+        a new encoder re-seeds torch as the trainer's own did, so the global generator ends
+        where it was)."""
+        if encoder_state is None:
+            encoder = copy.deepcopy(self.encoder)
+        else:
+            encoder = self._new_encoder()
+            encoder.load_state_dict(encoder_state)
+        approximator = self._new_approximator(encoder)
+        approximator.regressor = copy.deepcopy(self.approximator.regressor if regressor is None
+                                               else regressor)
+        return approximator
 
     def label_new_samples(self):
         """Give the D* samples collected since the last rebuild their r_hat from the current balls."""
@@ -300,7 +317,7 @@ class Trainer:
         if self.step == 0 and reward_free:
             self.agent.set_anchor(self.config.stage2_anchor)     # pi_1: the policy stage 1 left
             if self.guard is not None:
-                self.guard.start(self.agent)
+                self.guard.start(self)
         env = self.complex_env if reward_free else make_env(self.complex_id)
         labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing)
         with self._saved_on_interrupt():
@@ -483,6 +500,8 @@ class Trainer:
         except (KeyError, RuntimeError, ValueError) as err:
             raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
         trainer.approximator.regressor = state["approximator"]
+        if trainer.guard is not None and state.get("guard") is not None:
+            trainer.guard.load_state_dict(state["guard"], trainer)
         if state["values"] is not None:
             trainer._values = state["values"]
         if resegment:
@@ -525,8 +544,6 @@ class Trainer:
         self.stage, self.step, self.episodes = state["stage"], state["step"], state["episodes"]
         self.stage1_size, self.labelled = state["stage1_size"], state["labelled"]
         self.rng.bit_generator.state = state["rng"]
-        if self.guard is not None and state.get("guard") is not None:
-            self.guard.load_state_dict(state["guard"])
 
 
 # Settings a loaded checkpoint may change: budgets, reporting, and what only stage 2 reads (so

@@ -399,7 +399,7 @@ def test_the_guard_deploys_the_best_scored_policy(stage1, monkeypatch):
     deployed actor is the one of step 200, and without any win it is stage 1's."""
     from gbrl_adapter.guard import PolicyGuard
 
-    scores = iter([5.0, 0.0, 1.0, 5.0])       # (current, champion) at step 200, then at 300
+    scores = iter([0.0, 5.0, 1.0])       # pi_1 once, then the current policy at 200 and at 300
     seen = {}
     original = PolicyGuard.check
 
@@ -414,9 +414,24 @@ def test_the_guard_deploys_the_best_scored_policy(stage1, monkeypatch):
     assert_same(actor_state(trainer.agent), seen[200])
     assert not all(torch.equal(a, b) for a, b in zip(seen[200], seen[300]))
 
-    scores = iter([0.0, 0.0, -1.0, 0.0])      # ties keep the champion: pi_1 throughout
+    scores = iter([0.0, 0.0, -1.0])      # ties keep the champion: pi_1 throughout
     pi_1 = actor_state(Trainer.load(stage1).agent)
     assert_same(actor_state(finetune_from(stage1, **GUARDED).agent), pi_1)
+
+
+def test_the_guard_scores_on_stage1s_frozen_balls(stage1):
+    """Stage 2's rebuilds leave the guard's estimator as stage 1 left it, so one policy gets one
+    score at every check."""
+    trainer = finetune_from(stage1, **GUARDED)
+    probe = Trainer.load(stage1)
+    data = probe.dstar.arrays()
+    obs, actions = data["obs"][:64], data["actions"][:64]
+    np.testing.assert_array_equal(trainer.label(obs, actions, trainer.guard.estimator),
+                                  probe.label(obs, actions))
+    assert not np.array_equal(trainer.label(obs, actions)[0], probe.label(obs, actions)[0])
+    first = trainer.guard.history[0]
+    assert trainer.guard.history[1]["champion"] == (first["current"] if first["switched"]
+                                                    else first["champion"])
 
 
 def test_the_guard_is_off_by_default_and_with_the_reward(stage1):
@@ -431,6 +446,9 @@ def test_the_guard_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
     trainer.save()
     resumed = Trainer.load(tmp_path / CHECKPOINT, overrides={"finetune_steps": 300})
     assert resumed.guard.history == trainer.guard.history and resumed.guard.steps == trainer.guard.steps
+    data = resumed.dstar.arrays()
+    np.testing.assert_array_equal(resumed.label(data["obs"][:64], data["actions"][:64], resumed.guard.estimator),
+                                  trainer.label(data["obs"][:64], data["actions"][:64], trainer.guard.estimator))
     assert_same([torch.as_tensor(v) for v in resumed.guard.champion["modules"]["actor"].values()],
                 [torch.as_tensor(v) for v in trainer.guard.champion["modules"]["actor"].values()])
     resumed.finetune()
