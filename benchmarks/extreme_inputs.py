@@ -3,7 +3,8 @@
     python benchmarks/extreme_inputs.py
 
 Times ``kneighbors`` (k = 5, each scope) on 1e6 identical rows and on 1e6 rows of which half are
-one repeated row (20k and 200 queries; medians of 3 after a warm-up call, compile excluded), and
+one repeated row (20k queries near the row; 2k near the point mass and 2k spread over the
+normal rows; medians of 3 after a warm-up call, compile excluded), and
 fits 200 x 3 normal rows scaled by 1e155 and 1e-200, and with one 1e200 outlier: whether the
 balls are finite and the neighbours those of the unscaled rows. Writes RESULTS.md's section.
 """
@@ -32,18 +33,22 @@ def _median_time(fn, repeats=3):
 
 def duplicates():
     rng = np.random.default_rng(0)
-    sets = {"1e6 identical rows": (np.zeros((1_000_000, 8)), 20_000),
-            "5e5 identical among 1e6 rows": (np.vstack([rng.normal(size=(500_000, 8)),
-                                                        np.zeros((500_000, 8))]), 200)}
-    lines = ["| rows | queries | balls | largest ball | identical balls | " +
-             " | ".join(f"{s} s" for s in SCOPES) + " |", "|---|---:|---:|---:|---:|" + "---:|" * 3]
-    for name, (X, n_queries) in sets.items():
+    half = np.vstack([rng.normal(size=(500_000, 8)), np.zeros((500_000, 8))])
+    near, spread = rng.normal(scale=0.01, size=(2_000, 8)), rng.normal(size=(2_000, 8))
+    sets = {"1e6 identical rows": (np.zeros((1_000_000, 8)), {"near the row": rng.normal(scale=0.01, size=(20_000, 8))}),
+            "5e5 identical among 1e6 rows": (half, {"near the point mass": near, "spread (N(0, 1))": spread})}
+    lines = ["| rows | queries | balls | largest ball | its distinct rows | balls with a k-d tree | " +
+             " | ".join(f"{s} s" for s in SCOPES) + " |", "|---|---|---:|---:|---:|---:|" + "---:|" * 3]
+    for name, (X, queries) in sets.items():
         gbc = GranularBallClustering().fit(X)
-        Q = rng.normal(scale=0.01, size=(n_queries, 8))
-        times = [_median_time(lambda: gbc.kneighbors(Q, 5, scope=s)) for s in SCOPES]
         b = gbc.balls_
-        lines.append(f"| {name} | {n_queries} | {b.n_balls} | {b.sizes.max()} | {int(b.identical.sum())} | "
-                     + " | ".join(f"{t:.3f}" for t in times) + " |")
+        big = int(np.argmax(b.sizes))
+        runs = b.run_ptr[big + 1] - b.run_ptr[big]        # no runs: every row is distinct
+        distinct = runs if runs else b.sizes[big]
+        for where, Q in queries.items():
+            times = [_median_time(lambda: gbc.kneighbors(Q, 5, scope=s)) for s in SCOPES]
+            lines.append(f"| {name} | {len(Q)} {where} | {b.n_balls} | {b.sizes.max()} | {distinct} | "
+                         f"{int((b.ball_trees[0] >= 0).sum())} | " + " | ".join(f"{t:.3f}" for t in times) + " |")
     return lines
 
 
@@ -64,11 +69,14 @@ def scales():
     return lines
 
 
-NOTE = ("A ball of one repeated row answers a query in O(k) (``GranularBalls.identical``). Where the "
-        "repeated row shares a ball with other rows the scan stays linear in the ball: with half the "
-        "rows at one point, Eq. 13's test refuses every cut of the root (the point mass at the centre "
-        "makes any cut raise the weighted mean radius), so all rows stay one ball. Counting duplicates "
-        "as weights (sample_weight, issue 28) would leave that ball its distinct rows only; not done.")
+NOTE = ("In a ball, copies of one row form a run that a query reads in O(k) (``GranularBalls.run_ptr``), "
+        "and a ball of more than ``BIG_BALL_ITEMS`` distinct rows is searched through a k-d tree of "
+        "them (``GranularBalls.ball_trees``), so a query's cost grows neither with the copies nor "
+        "with the size of one ball. With half the rows at one point, Eq. 13's test still refuses "
+        "every cut of the root (the point mass at the centre makes any cut raise the weighted mean "
+        "radius), so all rows stay one ball: the k-d tree answers inside it. Queries near the point "
+        "mass cost the most there: the point sits on the medians that the tree's first cuts follow, "
+        "so many leaves' boxes reach it.")
 
 
 def main():

@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 from ._kdtree import nearest_ratio_ball
-from ._tree import knn_in_cluster, scan_rows
+from ._tree import knn_in_cluster, scan_ball
 
 SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
@@ -45,12 +45,13 @@ def scoped_kneighbors(Q, start, stop, query_ball, dist, idx, scope, tree, ball_l
 
     ``query_ball`` holds each query's ball (Eq. 16, ``assign_balls``; for the global scope any
     valid ball id, since its search does not depend on it); the rows are searched in
-    the split tree (``_tree.RowTree``, of depth ``depth``), a ball of one repeated row in O(k). The scope widens when it holds
+    the split tree (``_tree.RowTree``, of depth ``depth``), a ball's rows by ``_tree.scan_ball``
+    (copies of one row in O(k), a big ball through its k-d tree). The scope widens when it holds
     fewer than k rows: ball -> the ball's cluster -> all rows, so every query gets k neighbours
     (k <= n).
     Writes distances ascending to ``dist`` and original row indices to ``idx``.
     """
-    offsets, points, order, identical = tree.offsets, tree.points, tree.order, tree.identical
+    offsets = tree.offsets
     k = dist.shape[1]
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
@@ -65,7 +66,7 @@ def scoped_kneighbors(Q, start, stop, query_ball, dist, idx, scope, tree, ball_l
             best_i[j] = _NO_ROW
         lab = ball_labels[b]
         if scope == SCOPE_BALL and offsets[b + 1] - offsets[b] >= k:
-            scan_rows(q, points, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
+            scan_ball(q, tree, b, best_d, best_i)
         else:
             target = lab if scope != SCOPE_GLOBAL and cluster_sizes[lab] >= k else -1
             knn_in_cluster(q, target, tree, best_d, best_i, stack, keys)

@@ -17,7 +17,7 @@ id, its centre (float64) and its radius.
 import numpy as np
 from numba import njit
 
-from ._tree import _dist
+from ._tree import _box_distance, _dist
 
 _INF = np.inf
 
@@ -136,19 +136,6 @@ def ratio(dist, u):
     if u > 0.0:
         return dist / u
     return 0.0 if dist == 0.0 else _INF
-
-
-@njit(cache=True)
-def _box_distance(q, box_min, box_max, t):
-    s = 0.0
-    for k in range(q.shape[0]):
-        if q[k] < box_min[t, k]:
-            e = box_min[t, k] - q[k]
-            s += e * e
-        elif q[k] > box_max[t, k]:
-            e = q[k] - box_max[t, k]
-            s += e * e
-    return np.sqrt(s)
 
 
 @njit(cache=True)

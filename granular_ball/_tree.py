@@ -16,8 +16,11 @@ from numba import njit
 # The split tree as a ball tree over the rows, one argument for the row searches (a namedtuple
 # of arrays, which Numba types field by field): children, node spheres (``center``, ``bound``),
 # each leaf's ball, each node's common cluster (-1: several), and the balls' rows in ball order
-# (``offsets``, ``points``, ``order``, ``identical``; ``GranularBalls``).
-RowTree = namedtuple("RowTree", "left right center bound ball cluster offsets points order identical")
+# (``offsets``, ``points``, ``order``) with their runs of repeated rows (``run_ptr``,
+# ``run_start``) and the k-d trees of the big balls (``ball_root``, ``bt_*``; ``GranularBalls``).
+RowTree = namedtuple("RowTree", "left right center bound ball cluster offsets points order "
+                                 "run_ptr run_start ball_root bt_left bt_right bt_lo bt_hi "
+                                 "bt_box_min bt_box_max bt_first bt_stop bt_depth")
 
 
 @njit(cache=True)
@@ -114,52 +117,212 @@ def _dist(q, X, i):
 
 
 @njit(cache=True)
-def scan_rows(q, Xs, order, lo, hi, identical, best_d, best_i):
-    """Offer rows ``[lo, hi)`` of ``Xs`` to the sorted k-best lists (ties: smaller index first).
-
-    ``identical``: the rows are one row repeated, their indices ascending (``GranularBalls``),
-    so one distance serves all and the offers stop at the first refused: O(k), not O(hi - lo).
-    """
-    k = best_d.shape[0]
-    dist = _dist(q, Xs, lo) if identical else 0.0
-    for p in range(lo, hi):
-        if not identical:
-            dist = _dist(q, Xs, p)
-        idx = order[p]
-        if dist > best_d[k - 1] or (dist == best_d[k - 1] and idx >= best_i[k - 1]):
-            if identical:
-                break
-            continue
-        j = k - 1
-        while j > 0 and (best_d[j - 1] > dist or (best_d[j - 1] == dist and best_i[j - 1] > idx)):
-            best_d[j] = best_d[j - 1]
-            best_i[j] = best_i[j - 1]
-            j -= 1
-        best_d[j] = dist
-        best_i[j] = idx
+def _box_distance(q, box_min, box_max, t):
+    """Distance from q to the box ``box_min[t]:box_max[t]`` (0 inside)."""
+    s = 0.0
+    for k in range(q.shape[0]):
+        if q[k] < box_min[t, k]:
+            e = box_min[t, k] - q[k]
+            s += e * e
+        elif q[k] > box_max[t, k]:
+            e = q[k] - box_max[t, k]
+            s += e * e
+    return np.sqrt(s)
 
 
 @njit(cache=True)
-def identical_balls(points, order, offsets):
-    """Whether each ball's rows are one row repeated (bitwise equal); those balls get their
-    ``order`` segment sorted ascending, as ``scan_rows`` expects (the rows are alike, so
-    ``points`` need not move)."""
+def _offer(dist, idx, best_d, best_i):
+    """Offer one row to the sorted k-best lists (ties: smaller index first); False if refused."""
+    k = best_d.shape[0]
+    if dist > best_d[k - 1] or (dist == best_d[k - 1] and idx >= best_i[k - 1]):
+        return False
+    j = k - 1
+    while j > 0 and (best_d[j - 1] > dist or (best_d[j - 1] == dist and best_i[j - 1] > idx)):
+        best_d[j] = best_d[j - 1]
+        best_i[j] = best_i[j - 1]
+        j -= 1
+    best_d[j] = dist
+    best_i[j] = idx
+    return True
+
+
+@njit(cache=True)
+def scan_rows(q, Xs, order, lo, hi, run_start, r0, r1, best_d, best_i):
+    """Offer rows ``[lo, hi)`` of ``Xs`` (one ball) to the sorted k-best lists.
+
+    A ball that holds repeated rows has its runs ``run_start[r0:r1]`` (``row_runs``): each run is
+    one row repeated, its indices ascending, so one distance serves the run and its offers stop
+    at the first refused. A query then costs O(distinct rows + k), not O(hi - lo).
+    """
+    if r0 == r1:
+        for p in range(lo, hi):
+            _offer(_dist(q, Xs, p), order[p], best_d, best_i)
+        return
+    for r in range(r0, r1):
+        first = run_start[r]
+        stop = run_start[r + 1] if r + 1 < r1 else hi
+        dist = _dist(q, Xs, first)
+        for p in range(first, stop):
+            if not _offer(dist, order[p], best_d, best_i):
+                break
+
+
+@njit(cache=True)
+def _scan_ball_tree(q, root, tree, best_d, best_i):
+    """Offer a big ball's rows through its k-d tree (``GranularBalls.ball_trees``): nodes whose
+    box is farther than the k-th best are skipped; an item is a distinct row with its run."""
+    left, right, lo, hi = tree.bt_left, tree.bt_right, tree.bt_lo, tree.bt_hi
+    box_min, box_max, first, stop = tree.bt_box_min, tree.bt_box_max, tree.bt_first, tree.bt_stop
+    points, order = tree.points, tree.order
+    k = best_d.shape[0]
+    stack = np.empty(tree.bt_depth + 2, dtype=np.int64)
+    keys = np.empty(tree.bt_depth + 2)
+    top = 0
+    stack[0] = root
+    keys[0] = 0.0
+    while top >= 0:
+        t = stack[top]
+        key = keys[top]
+        top -= 1
+        if key > best_d[k - 1]:
+            continue
+        if left[t] < 0:
+            for p in range(lo[t], hi[t]):
+                dist = _dist(q, points, first[p])
+                for r in range(first[p], stop[p]):
+                    if not _offer(dist, order[r], best_d, best_i):
+                        break
+            continue
+        a = left[t]
+        c = right[t]
+        dist_a = _box_distance(q, box_min, box_max, a)
+        dist_c = _box_distance(q, box_min, box_max, c)
+        if dist_a > dist_c:
+            a, c = c, a
+            dist_a, dist_c = dist_c, dist_a
+        if dist_c <= best_d[k - 1]:
+            top += 1
+            stack[top] = c
+            keys[top] = dist_c
+        if dist_a <= best_d[k - 1]:
+            top += 1
+            stack[top] = a
+            keys[top] = dist_a
+
+
+@njit(cache=True)
+def scan_ball(q, tree, b, best_d, best_i):
+    """Offer ball b's rows to the sorted k-best lists: through its k-d tree when it has one,
+    else by ``scan_rows``."""
+    root = tree.ball_root[b]
+    if root >= 0:
+        _scan_ball_tree(q, root, tree, best_d, best_i)
+    else:
+        scan_rows(q, tree.points, tree.order, tree.offsets[b], tree.offsets[b + 1], tree.run_start,
+                  tree.run_ptr[b], tree.run_ptr[b + 1], best_d, best_i)
+
+
+@njit(cache=True)
+def _row_hash(bits, p):
+    h = np.uint64(14695981039346656037)
+    for t in range(bits.shape[1]):
+        h = (h ^ np.uint64(bits[p, t])) * np.uint64(1099511628211)
+    return h
+
+
+@njit(cache=True)
+def _same_row(bits, a, b):
+    for t in range(bits.shape[1]):
+        if bits[a, t] != bits[b, t]:
+            return False
+    return True
+
+
+_PAIRWISE = 32   # balls of up to this many rows look for repeats pair by pair
+
+
+@njit(cache=True)
+def row_runs(points, bits, order, offsets):
+    """The runs of repeated rows in each ball, for ``scan_rows``: in every ball that holds two
+    bitwise-equal rows (``bits``, the rows' floats as integers), the rows are reordered so that
+    each distinct row's copies are contiguous with their indices ascending. Returns
+    ``(run_ptr, run_start)``: ball b's runs start at positions ``run_start[run_ptr[b]:run_ptr[b +
+    1]]`` (none for a ball without repeats). ``points``, ``bits`` and ``order`` move in place."""
     m = offsets.shape[0] - 1
-    out = np.zeros(m, dtype=np.bool_)
+    run_ptr = np.zeros(m + 1, dtype=np.int64)
+    starts = np.empty(16, dtype=np.int64)
+    n_runs = 0
+    size = 0
+    for b in range(m):
+        size = max(size, offsets[b + 1] - offsets[b])
+    buffer = np.empty(size, dtype=np.uint64)
     for b in range(m):
         lo, hi = offsets[b], offsets[b + 1]
-        same = True
-        for p in range(lo + 1, hi):
-            for t in range(points.shape[1]):
-                if points[p, t] != points[lo, t]:
-                    same = False
+        run_ptr[b + 1] = n_runs
+        if hi - lo < 2:
+            continue
+        for p in range(lo, hi):
+            buffer[p - lo] = _row_hash(bits, p)
+        keys = buffer[:hi - lo]
+        repeated = False
+        if hi - lo <= _PAIRWISE:        # small balls: pairs, without sorting
+            for i in range(hi - lo):
+                for j in range(i):
+                    if keys[i] == keys[j] and _same_row(bits, lo + i, lo + j):
+                        repeated = True
+                        break
+                if repeated:
                     break
-            if not same:
+            if not repeated:
+                continue
+        perm = np.argsort(keys)
+        for j in range(1, hi - lo):
+            if keys[perm[j]] == keys[perm[j - 1]] and _same_row(bits, lo + perm[j], lo + perm[j - 1]):
+                repeated = True
                 break
-        if same and hi - lo > 1:
-            out[b] = True
-            order[lo:hi] = np.sort(order[lo:hi])
-    return out
+        if not repeated:
+            continue
+        # rows of equal keys, one run per distinct row among them (more than one only where
+        # distinct rows share a hash)
+        new_order = np.empty(hi - lo, dtype=order.dtype)
+        src = np.empty(hi - lo, dtype=np.int64)
+        taken = np.zeros(hi - lo, dtype=np.bool_)
+        pos = 0
+        j = 0
+        while j < hi - lo:
+            g = j + 1
+            while g < hi - lo and keys[perm[g]] == keys[perm[j]]:
+                g += 1
+            for e in range(j, g):
+                if taken[e]:
+                    continue
+                first = lo + perm[e]
+                members = np.empty(g - e, dtype=np.int64)
+                count = 0
+                for f in range(e, g):
+                    if not taken[f] and _same_row(bits, lo + perm[f], first):
+                        taken[f] = True
+                        members[count] = lo + perm[f]
+                        count += 1
+                members = members[:count]
+                idx = np.sort(order[members])
+                if n_runs == starts.shape[0]:
+                    starts = np.concatenate((starts, np.empty(starts.shape[0], dtype=np.int64)))
+                starts[n_runs] = lo + pos
+                n_runs += 1
+                for f in range(len(members)):
+                    new_order[pos + f] = idx[f]
+                    src[pos + f] = first
+                pos += len(members)
+            j = g
+        rows = points[src].copy()
+        row_bits = bits[src].copy()
+        for e in range(hi - lo):
+            order[lo + e] = new_order[e]
+            points[lo + e] = rows[e]
+            bits[lo + e] = row_bits[e]
+        run_ptr[b + 1] = n_runs
+    return run_ptr, starts[:n_runs].copy()
 
 
 @njit(cache=True)
@@ -172,7 +335,6 @@ def knn_in_cluster(q, target, tree, best_d, best_i, stack, keys):
     """
     left, right, t_center, t_bound, t_ball, t_cluster = (tree.left, tree.right, tree.center,
                                                          tree.bound, tree.ball, tree.cluster)
-    offsets, points, order, identical = tree.offsets, tree.points, tree.order, tree.identical
     k = best_d.shape[0]
     top = 0
     stack[0] = 0
@@ -186,7 +348,7 @@ def knn_in_cluster(q, target, tree, best_d, best_i, stack, keys):
             continue
         if left[t] < 0:
             b = t_ball[t]
-            scan_rows(q, points, order, offsets[b], offsets[b + 1], identical[b], best_d, best_i)
+            scan_ball(q, tree, b, best_d, best_i)
             continue
         a = left[t]
         c = right[t]

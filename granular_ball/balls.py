@@ -11,8 +11,15 @@ from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
 RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
+BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
+
+
+def _row_runs(points, order, offsets):
+    """``_tree.row_runs`` on the rows' bits (int64 or int32, as the rows' float width)."""
+    bits = points.view(np.int64 if points.dtype.itemsize == 8 else np.int32)
+    return _tree.row_runs(points, bits, order, offsets)
 
 
 class _RatioSearch:
@@ -44,10 +51,14 @@ class GranularBalls(_RatioSearch):
         The training rows in ball order (``points[p]`` is input row ``order[p]``), in the input's
         floating dtype.
     order : ndarray of shape (n,)
-        Input row index at each position (ascending within a ball of ``identical`` rows).
+        Input row index at each position (ascending within each run of repeated rows).
+    run_ptr, run_start : ndarray of shape (M + 1,) and (R,)
+        In a ball that holds bitwise-equal rows, each distinct row's copies are contiguous (a
+        run); ball ``b``'s runs start at positions ``run_start[run_ptr[b]:run_ptr[b + 1]]``,
+        none for a ball without repeats. A neighbour query then costs O(distinct rows + k) in
+        a ball, whatever the number of copies.
     identical : ndarray of shape (M,), bool
-        Whether a ball's rows are one row repeated: its neighbour queries take O(k), not
-        O(its size).
+        Whether a ball's rows are one row repeated (a single run).
     offsets : ndarray of shape (M + 1,)
         Ball ``b`` covers positions ``offsets[b]:offsets[b + 1]``.
     centers : ndarray of shape (M, d)
@@ -91,7 +102,7 @@ class GranularBalls(_RatioSearch):
         self.tree_center_bound = _tree.center_bound(tree_left, tree_right, tree_center, tree_ball)
         self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
         self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
-        self.identical = _tree.identical_balls(points, order, offsets)
+        self.run_ptr, self.run_start = _row_runs(points, order, offsets)
         self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
 
     def __getstate__(self):
@@ -103,8 +114,9 @@ class GranularBalls(_RatioSearch):
         self.__dict__.update(state)
         if "centers" not in state:
             self.centers = self.tree_center[self.leaves[0]:]
-        if "identical" not in state:                  # pickled before the flag existed
-            self.identical = _tree.identical_balls(self.points, self.order, self.offsets)
+        if "run_ptr" not in state:                    # pickled before the runs existed
+            self.__dict__.pop("identical", None)
+            self.run_ptr, self.run_start = _row_runs(self.points, self.order, self.offsets)
         if "masses" not in state:                     # pickled before sample weights
             self.masses = self.sizes.astype(np.float64)
 
@@ -121,6 +133,11 @@ class GranularBalls(_RatioSearch):
         self.cluster_sizes = np.bincount(ball_labels, weights=self.sizes).astype(np.int64)
 
     @property
+    def identical(self):
+        """Whether each ball's rows are one row repeated (a single run)."""
+        return np.diff(self.run_ptr) == 1
+
+    @property
     def n_balls(self):
         """Number of balls M."""
         return self.centers.shape[0]
@@ -134,7 +151,40 @@ class GranularBalls(_RatioSearch):
         """The split tree and the rows as one argument for the row searches (``_tree.RowTree``)."""
         return _tree.RowTree(self.tree_left, self.tree_right, self.tree_center, self.tree_bound,
                              self.tree_ball, self.tree_cluster, self.offsets, self.points,
-                             self.order, self.identical)
+                             self.order, self.run_ptr, self.run_start, *self.ball_trees)
+
+    @cached_property
+    def ball_trees(self):
+        """k-d trees over the distinct rows of each ball that holds more than ``BIG_BALL_ITEMS``
+        of them (Eq. 13 may keep such a ball whole, e.g. around a point mass), built on first
+        use, so that a neighbour query costs O(log) there, not O(its rows). A tuple: each
+        ball's root node (-1: no tree), then over all trees the nodes' children, ranges of
+        items and boxes, each item's first row position and the end of its run, and the
+        largest depth (``_tree.RowTree``'s ``bt_*``)."""
+        d = self.points.shape[1]
+        parts, root = [], np.full(self.n_balls, -1, dtype=np.int64)
+        n_nodes = n_items = depth = 0
+        for b in np.flatnonzero(self.sizes > BIG_BALL_ITEMS):
+            lo, hi = self.offsets[b], self.offsets[b + 1]
+            runs = self.run_start[self.run_ptr[b]:self.run_ptr[b + 1]]
+            first = runs if len(runs) else np.arange(lo, hi)
+            if len(first) <= BIG_BALL_ITEMS:
+                continue
+            stop = np.append(first[1:], hi)
+            count = _kdtree.node_count(len(first), RATIO_LEAF_SIZE)
+            left, right, n_lo, n_hi, box_min, box_max, _, perm, _, _ = _kdtree.build(
+                self.points[first].astype(np.float64), np.zeros(len(first)), RATIO_LEAF_SIZE, count)
+            inner = left >= 0
+            parts.append((np.where(inner, left + n_nodes, -1), np.where(inner, right + n_nodes, -1),
+                          n_lo + n_items, n_hi + n_items, box_min, box_max, first[perm], stop[perm]))
+            depth = max(depth, int(_tree.tree_depth(left, right)))
+            root[b] = n_nodes
+            n_nodes += count
+            n_items += len(first)
+        if not parts:
+            empty = np.empty(0, dtype=np.int64)
+            parts = [(empty, empty, empty, empty, np.empty((0, d)), np.empty((0, d)), empty, empty)]
+        return (root, *(np.ascontiguousarray(np.concatenate(column)) for column in zip(*parts)), depth)
 
     def members(self, ball):
         """Input row indices of the rows in ``ball``."""

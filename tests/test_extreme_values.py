@@ -127,9 +127,122 @@ def test_a_model_pickled_before_the_range_the_identical_flag_and_the_masses_stil
     gbc = GranularBallClustering().fit(rows)
     expected = gbc.kneighbors(rows[:10], 5)
     old = pickle.loads(pickle.dumps(gbc))
-    del old.scale_exponent_, old.balls_.identical, old.balls_.masses  # what older versions pickled
+    del old.scale_exponent_, old.balls_.run_ptr, old.balls_.run_start, old.balls_.masses  # older pickles
     again = pickle.loads(pickle.dumps(old))
     assert again.scale_exponent_ == 0 and again.balls_.identical.any()
     np.testing.assert_array_equal(again.balls_.masses, gbc.balls_.sizes)
     for got, want in zip(again.kneighbors(rows[:10], 5), expected):
         np.testing.assert_array_equal(got, want)
+
+
+def _colliding_rows():
+    """Two distinct, nearby 2-D rows whose bits hash alike under ``_tree._row_hash`` (FNV-1a
+    over the words): the first words differ in their last bits, the second word is solved for."""
+    h0, prime, mask = 14695981039346656037, 1099511628211, 2**64 - 1
+    a1 = int(np.array([1.0]).view(np.uint64)[0])
+    b1 = int(np.array([2.0]).view(np.uint64)[0])
+    for flip in range(1, 256):
+        a2 = a1 ^ flip
+        b2 = (((h0 ^ a1) * prime) & mask) ^ b1 ^ (((h0 ^ a2) * prime) & mask)
+        x, y = np.array([a2, b2], dtype=np.uint64).view(np.float64)
+        if abs(y - 2.0) < 1e-3:
+            return np.array([1.0, 2.0]), np.array([x, y])
+    raise AssertionError("no colliding pair found")
+
+
+@pytest.mark.parametrize("case", ["mixed", "collision"])
+def test_runs_of_repeated_rows_inside_a_ball_answer_as_the_reference(case):
+    """A ball holding many copies of a few rows beside distinct ones (Eq. 13 keeps a point mass
+    in one ball): its runs partition it, each one row repeated with ascending indices, and every
+    scope's neighbours are the reference's. "collision": two distinct rows with one hash, each
+    repeated, are told apart."""
+    from granular_ball import _tree
+
+    rng = np.random.default_rng(5)
+    if case == "mixed":
+        rows = np.vstack([rng.normal(size=(300, 3)), np.zeros((400, 3)), np.tile(rng.normal(size=(1, 3)), (60, 1))])
+        Q = np.vstack([rng.normal(scale=0.1, size=(15, 3)), rows[[0, 300, 700]]])
+    else:
+        one, two = _colliding_rows()
+        assert _tree._row_hash(one.view(np.int64)[None], 0) == _tree._row_hash(two.view(np.int64)[None], 0)
+        rows = np.vstack([np.tile(one, (40, 1)), np.tile(two, (40, 1)), rng.normal(size=(20, 2))])
+        assert not (one == two).all()
+        Q = np.vstack([one, two, rng.normal(size=(5, 2))])
+    rows = rows[rng.permutation(len(rows))]
+    # collision: one ball of all rows (min_capacity above n), so that the two rows share it
+    gbc = GranularBallClustering(min_capacity=len(rows) + 1 if case == "collision" else 10).fit(rows)
+    b = gbc.balls_
+    assert len(b.run_start) > 0
+    if case == "collision":          # both rows in one ball: the collision is met, and resolved
+        ball = gbc.predict_ball(one[None])[0]
+        assert ball == gbc.predict_ball(two[None])[0] and b.run_ptr[ball + 1] - b.run_ptr[ball] >= 2
+    for ball in range(b.n_balls):
+        lo, hi = b.offsets[ball], b.offsets[ball + 1]
+        starts = b.run_start[b.run_ptr[ball]:b.run_ptr[ball + 1]]
+        if len(starts) == 0:
+            assert len(np.unique(rows[b.members(ball)], axis=0)) == hi - lo
+            continue
+        bounds = list(starts) + [hi]
+        assert bounds[0] == lo and (np.diff(bounds) > 0).all()
+        assert len(starts) == len(np.unique(rows[b.members(ball)], axis=0))
+        for first, stop in zip(bounds[:-1], bounds[1:]):
+            idx = b.order[first:stop]
+            assert (np.diff(idx) > 0).all() and (rows[idx] == rows[idx[0]]).all()
+            assert (b.points[first:stop] == rows[idx]).all()
+    for scope in ("ball", "cluster", "global"):
+        dist, idx = gbc.kneighbors(Q, 7, scope=scope)
+        for q, ball, label, dq, iq in zip(Q, gbc.predict_ball(Q), gbc.predict(Q), dist, idx):
+            if scope == "ball" and b.sizes[ball] >= 7:
+                cand = np.sort(b.members(ball))
+            elif scope != "global" and b.cluster_sizes[label] >= 7:
+                cand = np.flatnonzero(gbc.labels_ == label)
+            else:
+                cand = np.arange(len(rows))
+            ref_d, ref_i = _reference_kneighbors(rows, q, 7, cand)
+            np.testing.assert_array_equal(iq, ref_i)
+            np.testing.assert_allclose(dq, ref_d, rtol=1e-12)
+
+
+@pytest.mark.parametrize("d, dtype", [(1, np.float64), (3, np.float64), (5, np.float32)])
+def test_big_balls_k_d_trees_answer_as_the_reference(d, dtype, monkeypatch):
+    """Every ball of more than 4 distinct rows searched through its own k-d tree (the threshold
+    lowered) gives the reference's neighbours in every scope, with repeated rows among them."""
+    from granular_ball import balls
+
+    monkeypatch.setattr(balls, "BIG_BALL_ITEMS", 4)
+    rng = np.random.default_rng(d)
+    rows = np.vstack([rng.normal(size=(400, d)), np.tile(rng.normal(size=(3, d)), (30, 1))]).astype(dtype)
+    rows = rows[rng.permutation(len(rows))]
+    gbc = GranularBallClustering().fit(rows)
+    b = gbc.balls_
+    assert (b.ball_trees[0] >= 0).sum() >= 3
+    Q = np.vstack([rng.normal(size=(30, d)), rows[:5]])
+    for scope in ("ball", "cluster", "global"):
+        dist, idx = gbc.kneighbors(Q, 6, scope=scope)
+        for q, ball, label, dq, iq in zip(Q.astype(np.float64), gbc.predict_ball(Q), gbc.predict(Q), dist, idx):
+            if scope == "ball" and b.sizes[ball] >= 6:
+                cand = np.sort(b.members(ball))
+            elif scope != "global" and b.cluster_sizes[label] >= 6:
+                cand = np.flatnonzero(gbc.labels_ == label)
+            else:
+                cand = np.arange(len(rows))
+            ref_d, ref_i = _reference_kneighbors(rows.astype(np.float64), q, 6, cand)
+            np.testing.assert_array_equal(iq, ref_i)
+            np.testing.assert_allclose(dq, ref_d, rtol=1e-6 if dtype == np.float32 else 1e-12)
+
+
+def test_a_point_mass_among_distinct_rows_gets_a_k_d_tree():
+    """Half the rows at one point: Eq. 13 keeps them and the other rows in one ball, whose
+    distinct rows get a k-d tree; its neighbours are the reference's near the point and away."""
+    rng = np.random.default_rng(11)
+    rows = np.vstack([rng.normal(size=(2000, 4)), np.zeros((2000, 4))])
+    gbc = GranularBallClustering().fit(rows)
+    b = gbc.balls_
+    big = np.flatnonzero(b.ball_trees[0] >= 0)
+    assert len(big) >= 1 and b.sizes[big].max() > 2000
+    Q = np.vstack([rng.normal(scale=0.01, size=(10, 4)), rng.normal(size=(10, 4))])
+    dist, idx = gbc.kneighbors(Q, 5, scope="global")
+    for q, dq, iq in zip(Q, dist, idx):
+        ref_d, ref_i = _reference_kneighbors(rows, q, 5, np.arange(len(rows)))
+        np.testing.assert_array_equal(iq, ref_i)
+        np.testing.assert_allclose(dq, ref_d, rtol=1e-12)
