@@ -17,7 +17,7 @@ id, its centre (float64) and its radius.
 import numpy as np
 from numba import njit
 
-from ._tree import _box_distance, _dist
+from ._tree import _dist, box_children, push_within
 
 _INF = np.inf
 
@@ -165,23 +165,9 @@ def _min_ratio_search(q, tree, use_radii, stack, keys):
                     best = r
                     best_ball = ball[p]
             continue
-        a = left[t]
-        c = right[t]
-        dist_a = _box_distance(q, box_min, box_max, a)
-        dist_c = _box_distance(q, box_min, box_max, c)
-        if dist_a > dist_c:
-            a, c = c, a
-            dist_a, dist_c = dist_c, dist_a
-        bound_c = ratio(dist_c, max_u[c] if use_radii else 1.0)
-        if bound_c <= best:
-            top += 1
-            stack[top] = c
-            keys[top] = bound_c
-        bound_a = ratio(dist_a, max_u[a] if use_radii else 1.0)
-        if bound_a <= best:
-            top += 1
-            stack[top] = a
-            keys[top] = bound_a
+        a, dist_a, c, dist_c = box_children(q, box_min, box_max, left, right, t)
+        top = push_within(stack, keys, top, c, ratio(dist_c, max_u[c] if use_radii else 1.0), best)
+        top = push_within(stack, keys, top, a, ratio(dist_a, max_u[a] if use_radii else 1.0), best)
     return best, best_ball
 
 

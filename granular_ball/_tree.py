@@ -131,6 +131,29 @@ def _box_distance(q, box_min, box_max, t):
 
 
 @njit(cache=True)
+def box_children(q, box_min, box_max, left, right, t):
+    """Node t's children in a k-d tree with their boxes' distances to q, the nearer first:
+    (a, distance to a, c, distance to c)."""
+    a = left[t]
+    c = right[t]
+    dist_a = _box_distance(q, box_min, box_max, a)
+    dist_c = _box_distance(q, box_min, box_max, c)
+    if dist_a > dist_c:
+        return c, dist_c, a, dist_a
+    return a, dist_a, c, dist_c
+
+
+@njit(cache=True)
+def push_within(stack, keys, top, t, key, limit):
+    """Push node t with its key when the key is at most ``limit``; the new top."""
+    if key <= limit:
+        top += 1
+        stack[top] = t
+        keys[top] = key
+    return top
+
+
+@njit(cache=True)
 def _offer(dist, idx, best_d, best_i):
     """Offer one row to the sorted k-best lists (ties: smaller index first); False if refused."""
     k = best_d.shape[0]
@@ -193,21 +216,9 @@ def _scan_ball_tree(q, root, tree, best_d, best_i):
                     if not _offer(dist, order[r], best_d, best_i):
                         break
             continue
-        a = left[t]
-        c = right[t]
-        dist_a = _box_distance(q, box_min, box_max, a)
-        dist_c = _box_distance(q, box_min, box_max, c)
-        if dist_a > dist_c:
-            a, c = c, a
-            dist_a, dist_c = dist_c, dist_a
-        if dist_c <= best_d[k - 1]:
-            top += 1
-            stack[top] = c
-            keys[top] = dist_c
-        if dist_a <= best_d[k - 1]:
-            top += 1
-            stack[top] = a
-            keys[top] = dist_a
+        a, dist_a, c, dist_c = box_children(q, box_min, box_max, left, right, t)
+        top = push_within(stack, keys, top, c, dist_c, best_d[k - 1])
+        top = push_within(stack, keys, top, a, dist_a, best_d[k - 1])
 
 
 @njit(cache=True)

@@ -77,8 +77,26 @@ def _reference_kneighbors(X, q, k, cand):
     return dist[pick], cand[pick]
 
 
-@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
-def test_balls_of_one_repeated_row_answer_as_the_reference(scope):
+def _assert_scoped_kneighbors(gbc, rows, Q, k, rtol=1e-12):
+    """Every scope's neighbours of ``Q`` against the reference over the scope's candidate rows."""
+    b = gbc.balls_
+    rows = np.asarray(rows, dtype=np.float64)
+    for scope in ("ball", "cluster", "global"):
+        dist, idx = gbc.kneighbors(Q, k, scope=scope)
+        for q, ball, label, dq, iq in zip(np.asarray(Q, dtype=np.float64), gbc.predict_ball(Q),
+                                          gbc.predict(Q), dist, idx):
+            if scope == "ball" and b.sizes[ball] >= k:
+                cand = np.sort(b.members(ball))
+            elif scope != "global" and b.cluster_sizes[label] >= k:
+                cand = np.flatnonzero(gbc.labels_ == label)
+            else:
+                cand = np.arange(len(rows))
+            ref_d, ref_i = _reference_kneighbors(rows, q, k, cand)
+            np.testing.assert_array_equal(iq, ref_i)
+            np.testing.assert_allclose(dq, ref_d, rtol=rtol)
+
+
+def test_balls_of_one_repeated_row_answer_as_the_reference():
     rng = np.random.default_rng(3)
     rows = np.vstack([rng.normal(size=(300, 2)), np.tile([[4.0, 4.0]], (400, 1)),
                       np.tile([[-4.0, 0.5]], (50, 1))])
@@ -90,17 +108,7 @@ def test_balls_of_one_repeated_row_answer_as_the_reference(scope):
         members = b.members(ball)
         assert (np.diff(members) > 0).all() and (rows[members] == rows[members[0]]).all()
     Q = np.vstack([rng.normal(size=(20, 2)), [[4.0, 4.0], [4.1, 3.9], [-4.0, 0.5]]])
-    dist, idx = gbc.kneighbors(Q, 7, scope=scope)
-    for q, ball, label, dq, iq in zip(Q, gbc.predict_ball(Q), gbc.predict(Q), dist, idx):
-        if scope == "ball" and b.sizes[ball] >= 7:
-            cand = np.sort(b.members(ball))
-        elif scope != "global" and b.cluster_sizes[label] >= 7:
-            cand = np.flatnonzero(gbc.labels_ == label)
-        else:
-            cand = np.arange(len(rows))
-        ref_d, ref_i = _reference_kneighbors(rows, q, 7, cand)
-        np.testing.assert_array_equal(iq, ref_i)
-        np.testing.assert_allclose(dq, ref_d, rtol=1e-12)
+    _assert_scoped_kneighbors(gbc, rows, Q, 7)
 
 
 def test_a_million_identical_rows_are_one_ball_answered_by_index():
@@ -189,18 +197,7 @@ def test_runs_of_repeated_rows_inside_a_ball_answer_as_the_reference(case):
             idx = b.order[first:stop]
             assert (np.diff(idx) > 0).all() and (rows[idx] == rows[idx[0]]).all()
             assert (b.points[first:stop] == rows[idx]).all()
-    for scope in ("ball", "cluster", "global"):
-        dist, idx = gbc.kneighbors(Q, 7, scope=scope)
-        for q, ball, label, dq, iq in zip(Q, gbc.predict_ball(Q), gbc.predict(Q), dist, idx):
-            if scope == "ball" and b.sizes[ball] >= 7:
-                cand = np.sort(b.members(ball))
-            elif scope != "global" and b.cluster_sizes[label] >= 7:
-                cand = np.flatnonzero(gbc.labels_ == label)
-            else:
-                cand = np.arange(len(rows))
-            ref_d, ref_i = _reference_kneighbors(rows, q, 7, cand)
-            np.testing.assert_array_equal(iq, ref_i)
-            np.testing.assert_allclose(dq, ref_d, rtol=1e-12)
+    _assert_scoped_kneighbors(gbc, rows, Q, 7)
 
 
 @pytest.mark.parametrize("d, dtype", [(1, np.float64), (3, np.float64), (5, np.float32)])
@@ -217,18 +214,7 @@ def test_big_balls_k_d_trees_answer_as_the_reference(d, dtype, monkeypatch):
     b = gbc.balls_
     assert (b.ball_trees[0] >= 0).sum() >= 3
     Q = np.vstack([rng.normal(size=(30, d)), rows[:5]])
-    for scope in ("ball", "cluster", "global"):
-        dist, idx = gbc.kneighbors(Q, 6, scope=scope)
-        for q, ball, label, dq, iq in zip(Q.astype(np.float64), gbc.predict_ball(Q), gbc.predict(Q), dist, idx):
-            if scope == "ball" and b.sizes[ball] >= 6:
-                cand = np.sort(b.members(ball))
-            elif scope != "global" and b.cluster_sizes[label] >= 6:
-                cand = np.flatnonzero(gbc.labels_ == label)
-            else:
-                cand = np.arange(len(rows))
-            ref_d, ref_i = _reference_kneighbors(rows.astype(np.float64), q, 6, cand)
-            np.testing.assert_array_equal(iq, ref_i)
-            np.testing.assert_allclose(dq, ref_d, rtol=1e-6 if dtype == np.float32 else 1e-12)
+    _assert_scoped_kneighbors(gbc, rows, Q, 6, rtol=1e-6 if dtype == np.float32 else 1e-12)
 
 
 def test_a_point_mass_among_distinct_rows_gets_a_k_d_tree():

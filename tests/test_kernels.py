@@ -12,6 +12,7 @@ from granular_ball import (
     GranularBallRegressor,
     _density,
     _kdtree,
+    _tree,
 )
 from granular_ball import balls as balls_module
 from granular_ball.balls import (
@@ -287,13 +288,13 @@ def test_ratio_tree_boxes_and_radii_hold_their_centres(kind, n, d, leaf_size):
         assert hi[a] - lo[a] == (hi[t] - lo[t]) // 2
 
 
-def test_ratio_tree_box_distance_is_the_distance_to_the_box():
+def test_k_d_tree_box_distance_is_the_distance_to_the_box():
     rng = np.random.default_rng(14)
     box_min = rng.normal(size=(50, 3))
     box_max = box_min + rng.uniform(size=(50, 3)) * (rng.uniform(size=(50, 3)) > 0.3)
     for q in rng.normal(size=(40, 3)) * 2:
         expected = np.linalg.norm(q - np.clip(q, box_min, box_max), axis=1)
-        got = [_kdtree._box_distance(q, box_min, box_max, t) for t in range(50)]
+        got = [_tree._box_distance(q, box_min, box_max, t) for t in range(50)]
         np.testing.assert_allclose(got, expected, rtol=1e-14, atol=0)
 
 
