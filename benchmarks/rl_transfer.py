@@ -462,7 +462,8 @@ def report(results, figures, section="rl_transfer"):
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
-        lines += _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows) + [""]
+        lines += (_diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
+                  + _guard_lines(rows) + [""])
         _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
     return "\n".join(lines)
@@ -631,6 +632,31 @@ def _unseen_lines(rows):
                  f"R^2 of Q_hat against the critic's Q {_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} "
                  f"(on the exploring policy's own pairs: {_ms([x.get('q_hat_r2_critic', np.nan) for x in p])}), "
                  f"bias {_ms([x.get('q_hat_bias_critic', np.nan) for x in d])}")]
+
+
+def _guard_lines(rows):
+    """Whether the guard's choice (its estimated return of the deployed policy against pi_1's)
+    agrees with the true success of the two (the guard row's and the zero-shot row's, seed by seed)."""
+    zero = {r["seed"]: r for r in rows.get("zero-shot", [])}
+    rs = [r for r in rows.get("gbrl-guard", []) if "guard" in r and r["seed"] in zero]
+    if not rs:
+        return []
+    kept = agree = 0
+    gains, steps = [], []
+    for r in rs:
+        history = r["guard"]["history"]
+        deployed = max([history[0]["champion"]] + [h["current"] for h in history if h["switched"]])
+        gain = r["complex"]["success"] - zero[r["seed"]]["complex"]["success"]
+        if deployed == history[0]["champion"]:
+            kept += 1
+        else:
+            gains.append(gain)
+            agree += gain > 0
+        steps.append(r["guard"]["steps"])
+    return ["", (f"the guard (stage2_guard), {len(rs)} seeds: pi_1 kept in {kept}; another policy "
+                 f"deployed in {len(gains)}, for a true success change against zero-shot of "
+                 f"{_ms(gains) if gains else 'n/a'} (higher in {agree} of them); the guard's episodes "
+                 f"took {np.median(steps):.0f} extra environment steps (median)")]
 
 
 def _vae_lines(rows):
