@@ -182,8 +182,13 @@ def compile_and_import():
             "sklearn_import_s": float(np.median(sklearn_import))}
 
 
+APPROXIMATE_EPS = (1.0, 8.0)   # predict_eps values measured beside the exact search
+
+
 def queries(n_model, d, n_query=200_000):
-    """Throughput (points/s) of predict and kneighbors against cKDTree on the same centres/rows."""
+    """Throughput (points/s) of predict and kneighbors against cKDTree on the same centres/rows,
+    and of predict with ``predict_eps`` (``APPROXIMATE_EPS``), with the share of its answers
+    (balls, labels) that are the exact search's."""
     from scipy.spatial import cKDTree
 
     from granular_ball import GranularBallClustering
@@ -193,7 +198,7 @@ def queries(n_model, d, n_query=200_000):
     gb = GranularBallClustering().fit(X)
     gb.predict(Q[:10])
     gb.kneighbors(Q[:10], 5)
-    rows = {}
+    rows, agreement = {}, {}
 
     def rate(fn, reps=3):
         return n_query / float(np.median([_timed(fn) for _ in range(reps)]))
@@ -205,7 +210,15 @@ def queries(n_model, d, n_query=200_000):
     rows["GB kneighbors k=5, scope global"] = rate(lambda: gb.kneighbors(Q, 5, scope="global"))
     tree = cKDTree(X)
     rows["cKDTree k=5 over all rows (tree built once)"] = rate(lambda: tree.query(Q, k=5, workers=-1))
-    return rows, gb.balls_.n_balls
+    exact = gb.predict_ball(Q)
+    for eps in APPROXIMATE_EPS:
+        gb.set_params(predict_eps=eps)          # read at each query: the fit stays as it is
+        found = gb.predict_ball(Q)
+        rows[f"GB predict, predict_eps={eps:g}"] = rate(lambda: gb.predict(Q))
+        agreement[f"{eps:g}"] = {"same_ball": float(np.mean(found == exact)), "same_label": float(
+            np.mean(gb.balls_.ball_labels[found] == gb.balls_.ball_labels[exact]))}
+    gb.set_params(predict_eps=0.0)
+    return rows, gb.balls_.n_balls, agreement
 
 
 def settle(fits, path, n_balls):
@@ -275,8 +288,9 @@ def measure(args):
     n_model = 100_000 if args.quick else 1_000_000
     out["queries"] = {}
     for d in (2, 8):
-        rows, n_balls = queries(n_model, d)
-        out["queries"][str(d)] = {"n_model": n_model, "n_balls": n_balls, "rates": rows}
+        rows, n_balls, agreement = queries(n_model, d)
+        out["queries"][str(d)] = {"n_model": n_model, "n_balls": n_balls, "rates": rows,
+                                  "approximate": agreement}
         print(d, rows, flush=True)
     return out
 
@@ -349,8 +363,18 @@ def report(res):
                   "from the same blobs, points/s (median of 3):"), "", "| query | points/s |", "|---|---:|"]
         lines += [f"| {name} | {rate:,.0f} |" for name, rate in q["rates"].items()]
         lines.append("")
+        lines += _approximate_lines(q)
     lines += _targets(res)
     return "\n".join(lines), slopes
+
+
+def _approximate_lines(q):
+    """The approximate predicts' agreement with the exact search (results that measured it)."""
+    if not q.get("approximate"):
+        return []
+    return [("predict_eps: the share of the queries whose ball (and cluster) is the exact "
+             "search's: " + "; ".join(f"{eps}: {a['same_ball']:.4f} ({a['same_label']:.4f})"
+                                      for eps, a in q["approximate"].items())), ""]
 
 
 def _slope(points):
@@ -433,7 +457,15 @@ def main():
     parser.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     parser.add_argument("--report", action="store_true",
                         help="rebuild the tables and plot from the stored results, measure nothing")
+    parser.add_argument("--queries-only", type=int, metavar="D",
+                        help="measure only the queries against a 1e6 x D model and print them; "
+                             "nothing is stored")
     args = parser.parse_args()
+    if args.queries_only:
+        rows, n_balls, agreement = queries(1_000_000, args.queries_only)
+        print("\n".join([f"{n_balls} balls"] + [f"| {k} | {v:,.0f} |" for k, v in rows.items()]
+                         + _approximate_lines({"approximate": agreement})))
+        return
     name = "clustering_speed_quick" if args.quick else "clustering_speed"
     stored = HERE / "results" / f"{name}.json"
     if args.report:

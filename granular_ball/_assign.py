@@ -26,15 +26,16 @@ def _load_row(Q, i, q):
 
 
 @njit(cache=True, nogil=True)
-def assign_balls(Q, start, stop, out, ratio_tree, depth):
+def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
-    (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth."""
+    (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth; with ``shrink`` =
+    1 / (1 + eps) < 1, a ball within 1 + eps of the smallest ratio."""
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
     for i in range(start, stop):
         _load_row(Q, i, q)
-        out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys)
+        out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
 
 
 @njit(cache=True, nogil=True)

@@ -17,7 +17,7 @@ id, its centre (float64) and its radius.
 import numpy as np
 from numba import njit
 
-from ._tree import _dist, box_children, push_within
+from ._tree import _box_distance, _dist
 
 _INF = np.inf
 
@@ -139,9 +139,11 @@ def ratio(dist, u):
 
 
 @njit(cache=True)
-def _min_ratio_search(q, tree, use_radii, stack, keys):
+def _min_ratio_search(q, tree, use_radii, stack, keys, shrink):
     """(smallest ratio, its ball) over all balls; with ``use_radii`` False every radius is 1,
-    so the ratio is the distance to the centre. Ties: the smallest ball id.
+    so the ratio is the distance to the centre. Ties: the smallest ball id. ``shrink`` < 1
+    skips the nodes that cannot beat ``shrink`` times the best ratio so far, so the ratio found
+    is at most 1 / shrink times the smallest (1: exact).
 
     Depth first; a node goes on the stack with its ratio bound in ``keys`` (computed once, when
     its parent is opened), the child whose box is nearer on top.
@@ -156,7 +158,7 @@ def _min_ratio_search(q, tree, use_radii, stack, keys):
         t = stack[top]
         key = keys[top]
         top -= 1
-        if key > best:
+        if key > best * shrink:
             continue
         if left[t] < 0:
             for p in range(lo[t], hi[t]):
@@ -165,15 +167,31 @@ def _min_ratio_search(q, tree, use_radii, stack, keys):
                     best = r
                     best_ball = ball[p]
             continue
-        a, dist_a, c, dist_c = box_children(q, box_min, box_max, left, right, t)
-        top = push_within(stack, keys, top, c, ratio(dist_c, max_u[c] if use_radii else 1.0), best)
-        top = push_within(stack, keys, top, a, ratio(dist_a, max_u[a] if use_radii else 1.0), best)
+        a = left[t]               # inline rather than _tree.box_children: this is predict's
+        c = right[t]              # hot loop, where the helper form ran slower
+        dist_a = _box_distance(q, box_min, box_max, a)
+        dist_c = _box_distance(q, box_min, box_max, c)
+        if dist_a > dist_c:
+            a, c = c, a
+            dist_a, dist_c = dist_c, dist_a
+        limit = best * shrink
+        bound_c = ratio(dist_c, max_u[c] if use_radii else 1.0)
+        if bound_c <= limit:
+            top += 1
+            stack[top] = c
+            keys[top] = bound_c
+        bound_a = ratio(dist_a, max_u[a] if use_radii else 1.0)
+        if bound_a <= limit:
+            top += 1
+            stack[top] = a
+            keys[top] = bound_a
     return best, best_ball
 
 
 @njit(cache=True)
-def nearest_ratio_ball(q, tree, stack, keys):
-    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties.
+def nearest_ratio_ball(q, tree, stack, keys, shrink):
+    """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties (with
+    ``shrink`` < 1, one within 1 / shrink of the smallest ratio; ``_min_ratio_search``).
 
     When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
     ball with the nearest centre is returned instead. ``stack`` and ``keys`` hold at least the
@@ -181,7 +199,7 @@ def nearest_ratio_ball(q, tree, stack, keys):
     """
     use_radii = np.bool_(True)    # not True: a literal would compile the search twice
     while True:                   # one call site: the search is inlined once
-        best, ball = _min_ratio_search(q, tree, use_radii, stack, keys)
+        best, ball = _min_ratio_search(q, tree, use_radii, stack, keys, shrink)
         if best < _INF or not use_radii:
             return ball
         use_radii = np.bool_(False)

@@ -94,6 +94,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         ones, the r-th at most 1 + graph_eps times as far as the exact r-th; 0 lists the exact
         ones. 0.5 searches faster than 0, with the labels of every set of the quality and
         held-out suites unchanged.
+    predict_eps : float, default=0.0
+        Eq. 16's search in ``predict``, ``predict_ball`` and ``kneighbors`` (its query's ball):
+        0 finds the ball of the smallest ratio |z - c| / u; above 0 it stops at a ball whose
+        ratio is at most (1 + predict_eps) times the smallest, which is faster in more than a
+        few dimensions (the labels that move are measured in benchmarks/clustering_speed.py).
+        Rows of weight 0 in ``fit`` are labelled the same way.
 
     Attributes
     ----------
@@ -137,11 +143,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "graph_neighbors": [Interval(Integral, 1, None, closed="left")],
         "graph_eps": [Interval(Real, 0, None, closed="left")],
         "n_clusters": [Interval(Integral, 1, None, closed="left"), None],
+        "predict_eps": [Interval(Real, 0, None, closed="left")],
     }
 
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
-                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None):
+                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
+                 predict_eps=0.0):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
@@ -151,6 +159,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.graph_neighbors = graph_neighbors
         self.graph_eps = graph_eps
         self.n_clusters = n_clusters
+        self.predict_eps = predict_eps
 
     def fit(self, X, y=None, sample_weight=None):
         """Split ``X`` into granular balls and merge them into clusters.
@@ -300,8 +309,9 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         b = self.balls_
         out = np.empty(X.shape[0], dtype=np.int64)
         tree, depth = b.ratio_tree, b.ratio_depth
+        shrink = 1.0 / (1.0 + float(getattr(self, "predict_eps", 0.0)))   # models pickled before it: 0
         run_rows(X.shape[0], lambda start, stop: _assign.assign_balls(
-            X, start, stop, out, tree, depth))
+            X, start, stop, out, tree, depth, shrink))
         return out
 
     def predict(self, X):

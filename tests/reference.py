@@ -82,12 +82,18 @@ def merge(centers, radii, radius_scale=1.0):
     return connected_components(csr_matrix(joined), directed=False)[1]
 
 
-def assign(Q, centers, radii):
-    """Eq. 16: the ball with the smallest |z - c_i| / u_i (u = 0: 0 at the centre, else inf)."""
+def ratios(Q, centers, radii):
+    """(|z - c_i| / u_i, |z - c_i|) for every query and ball (u = 0: 0 at the centre, else inf)."""
     dist = np.linalg.norm(np.asarray(Q, np.float64)[:, None, :] - centers[None, :, :], axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(radii > 0, dist / np.where(radii > 0, radii, 1.0),
                          np.where(dist == 0, 0.0, np.inf))
+    return ratio, dist
+
+
+def assign(Q, centers, radii):
+    """Eq. 16: the ball with the smallest |z - c_i| / u_i (u = 0: 0 at the centre, else inf)."""
+    ratio, dist = ratios(Q, centers, radii)
     best = np.argmin(ratio, axis=1)
     none_finite = ~np.isfinite(ratio[np.arange(len(best)), best])
     best[none_finite] = np.argmin(dist[none_finite], axis=1)

@@ -57,6 +57,8 @@ def test_queries_check_width_and_values(Est):
     ({"graph_neighbors": 0}, "graph_neighbors"),
     ({"graph_eps": -0.1}, "graph_eps"),
     ({"graph_eps": "wide"}, "graph_eps"),
+    ({"predict_eps": -0.5}, "predict_eps"),
+    ({"predict_eps": None}, "predict_eps"),
 ])
 def test_bad_parameters_are_named(params, match):
     with pytest.raises(ValueError, match=match):

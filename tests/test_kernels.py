@@ -310,11 +310,11 @@ def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     depth = 64
     Q = np.r_[np.stack(np.meshgrid(np.arange(-0.5, 7), np.arange(-0.5, 6)), -1).reshape(-1, 2),
               centers[:10]]
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth), 1.0) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
     zero = np.zeros_like(radii)                     # every ratio inf off the centres
     tree = _kdtree.build(centers, zero, leaf_size, _kdtree.node_count(len(grid), leaf_size))
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth)) for q in Q]
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth), 1.0) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
 
 
@@ -333,6 +333,31 @@ def test_assignment_matches_reference(kind, n, d, eta, leaf_size, monkeypatch):
     np.testing.assert_array_equal(gbc.predict(Q), balls.ball_labels[expected])
     np.testing.assert_array_equal(gbc.predict_ball(Q.astype(np.float32)),
                                   ref.assign(Q.astype(np.float32), balls.centers, balls.radii))
+
+
+@pytest.mark.parametrize("kind,n,d,eta", CASES)
+@pytest.mark.parametrize("eps", [0.1, 0.5, 2.0])
+def test_approximate_assignment_is_within_its_factor(kind, n, d, eta, eps):
+    """predict_eps: the ball found has a ratio at most (1 + eps) times the smallest (or, where
+    every ratio is inf, a centre at most 1 + eps times as far as the nearest); eps = 0 is the
+    exact search."""
+    X = random_data(kind, n, d, seed=3)
+    exact = GranularBallClustering(min_capacity=eta).fit(X)
+    approx = GranularBallClustering(min_capacity=eta, predict_eps=eps).fit(X)
+    np.testing.assert_array_equal(approx.labels_, exact.labels_)     # every row weighs 1
+    balls = exact.balls_
+    Q = np.vstack([random_data(kind, 200, d, seed=4) * 1.5, X[:20]])
+    for rows in (Q, Q.astype(np.float32)):
+        got = approx.predict_ball(rows)
+        ratio, dist = ref.ratios(rows, balls.centers, balls.radii)
+        best, found = ratio.min(axis=1), ratio[np.arange(len(got)), got]
+        finite = np.isfinite(best)
+        assert (found[finite] <= best[finite] * (1 + eps) * (1 + 1e-12) + 1e-300).all()
+        near, found_d = dist.min(axis=1), dist[np.arange(len(got)), got]
+        assert (found_d[~finite] <= near[~finite] * (1 + eps) * (1 + 1e-12)).all()
+        np.testing.assert_array_equal(approx.predict(rows), balls.ball_labels[got])
+    np.testing.assert_array_equal(GranularBallClustering(min_capacity=eta, predict_eps=0.0)
+                                  .fit(X).predict_ball(Q), ref.assign(Q, balls.centers, balls.radii))
 
 
 def test_assignment_with_zero_radius_balls():
