@@ -72,5 +72,8 @@ POINTS = {
 if __name__ == "__main__":
     point, sig, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
     SIGNAL = {"INT": signal.SIGINT, "TERM": signal.SIGTERM}[sig]
+    # a shell that starts the tests in the background leaves SIGINT ignored in its children;
+    # the point here is the CLI meeting a Ctrl-C, so Python's own handler is put back
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     POINTS[point]()
     sys.exit(cli.main(argv))
