@@ -188,13 +188,15 @@ APPROXIMATE_EPS = (1.0, 8.0)   # predict_eps values measured beside the exact se
 def queries(n_model, d, n_query=200_000):
     """Throughput (points/s) of predict and kneighbors against cKDTree on the same centres/rows,
     and of predict with ``predict_eps`` (``APPROXIMATE_EPS``), with the share of its answers
-    (balls, labels) that are the exact search's."""
+    (balls, labels) that are the exact search's; and the model's fit time."""
     from scipy.spatial import cKDTree
 
     from granular_ball import GranularBallClustering
 
     data = blobs(n_model + n_query, d)
     X, Q = data[:n_model], data[n_model:]
+    GranularBallClustering().fit(X[:1000])          # compiled before the timing
+    fit_s = _timed(lambda: GranularBallClustering().fit(X))
     gb = GranularBallClustering().fit(X)
     gb.predict(Q[:10])
     gb.kneighbors(Q[:10], 5)
@@ -218,7 +220,7 @@ def queries(n_model, d, n_query=200_000):
         agreement[f"{eps:g}"] = {"same_ball": float(np.mean(found == exact)), "same_label": float(
             np.mean(gb.balls_.ball_labels[found] == gb.balls_.ball_labels[exact]))}
     gb.set_params(predict_eps=0.0)
-    return rows, gb.balls_.n_balls, agreement
+    return rows, gb.balls_.n_balls, agreement, fit_s
 
 
 def settle(fits, path, n_balls):
@@ -288,9 +290,9 @@ def measure(args):
     n_model = 100_000 if args.quick else 1_000_000
     out["queries"] = {}
     for d in (2, 8):
-        rows, n_balls, agreement = queries(n_model, d)
+        rows, n_balls, agreement, fit_s = queries(n_model, d)
         out["queries"][str(d)] = {"n_model": n_model, "n_balls": n_balls, "rates": rows,
-                                  "approximate": agreement}
+                                  "approximate": agreement, "fit_s": fit_s}
         print(d, rows, flush=True)
     return out
 
@@ -372,9 +374,12 @@ def _approximate_lines(q):
     """The approximate predicts' agreement with the exact search (results that measured it)."""
     if not q.get("approximate"):
         return []
+    fit = q.get("fit_s")
+    shares = q["approximate"]
     return [("predict_eps: the share of the queries whose ball (and cluster) is the exact "
              "search's: " + "; ".join(f"{eps}: {a['same_ball']:.4f} ({a['same_label']:.4f})"
-                                      for eps, a in q["approximate"].items())), ""]
+                                      for eps, a in shares.items())
+             + ("" if fit is None else f"; the model's fit in the same process: {fit:.2f} s")), ""]
 
 
 def _slope(points):
@@ -462,9 +467,9 @@ def main():
                              "nothing is stored")
     args = parser.parse_args()
     if args.queries_only:
-        rows, n_balls, agreement = queries(1_000_000, args.queries_only)
+        rows, n_balls, agreement, fit_s = queries(1_000_000, args.queries_only)
         print("\n".join([f"{n_balls} balls"] + [f"| {k} | {v:,.0f} |" for k, v in rows.items()]
-                         + _approximate_lines({"approximate": agreement})))
+                         + _approximate_lines({"approximate": agreement, "fit_s": fit_s})))
         return
     name = "clustering_speed_quick" if args.quick else "clustering_speed"
     stored = HERE / "results" / f"{name}.json"
