@@ -196,8 +196,8 @@ def queries(n_model, d, n_query=200_000):
     data = blobs(n_model + n_query, d)
     X, Q = data[:n_model], data[n_model:]
     GranularBallClustering().fit(X[:1000])          # compiled before the timing
-    fit_s = _timed(lambda: GranularBallClustering().fit(X))
-    gb = GranularBallClustering().fit(X)
+    gb = GranularBallClustering()
+    fit_s = _timed(lambda: gb.fit(X))
     gb.predict(Q[:10])
     gb.kneighbors(Q[:10], 5)
     rows, agreement = {}, {}

@@ -253,12 +253,13 @@ _PAIRWISE = 32   # balls of up to this many rows look for repeats pair by pair
 
 
 @njit(cache=True)
-def row_runs(points, bits, order, offsets):
+def row_runs(bits, order, offsets):
     """The runs of repeated rows in each ball, for ``scan_rows``: in every ball that holds two
-    bitwise-equal rows (``bits``, the rows' floats as integers), the rows are reordered so that
-    each distinct row's copies are contiguous with their indices ascending. Returns
+    bitwise-equal rows, the rows are reordered so that each distinct row's copies are
+    contiguous with their indices ascending. ``bits`` is the rows viewed as integers (a view of
+    the points, so the points move with it); ``bits`` and ``order`` move in place. Returns
     ``(run_ptr, run_start)``: ball b's runs start at positions ``run_start[run_ptr[b]:run_ptr[b +
-    1]]`` (none for a ball without repeats). ``points``, ``bits`` and ``order`` move in place."""
+    1]]`` (none for a ball without repeats)."""
     m = offsets.shape[0] - 1
     run_ptr = np.zeros(m + 1, dtype=np.int64)
     starts = np.empty(16, dtype=np.int64)
@@ -326,12 +327,10 @@ def row_runs(points, bits, order, offsets):
                     src[pos + f] = first
                 pos += len(members)
             j = g
-        rows = points[src].copy()
-        row_bits = bits[src].copy()
+        rows = bits[src].copy()
         for e in range(hi - lo):
             order[lo + e] = new_order[e]
-            points[lo + e] = rows[e]
-            bits[lo + e] = row_bits[e]
+            bits[lo + e] = rows[e]
         run_ptr[b + 1] = n_runs
     return run_ptr, starts[:n_runs].copy()
 

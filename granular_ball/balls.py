@@ -17,9 +17,10 @@ SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
 
 
 def _row_runs(points, order, offsets):
-    """``_tree.row_runs`` on the rows' bits (int64 or int32, as the rows' float width)."""
-    bits = points.view(np.int64 if points.dtype.itemsize == 8 else np.int32)
-    return _tree.row_runs(points, bits, order, offsets)
+    """``_tree.row_runs`` on a view of the rows as integers of their width, so that the rows
+    move with it."""
+    return _tree.row_runs(points.view(np.int64 if points.dtype.itemsize == 8 else np.int32),
+                          order, offsets)
 
 
 class _RatioSearch:
