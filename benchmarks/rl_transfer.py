@@ -19,6 +19,8 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     gbrl-guard  stage 2's guard (stage2_guard=10): the deployed policy is the best of pi_1 and
                 the policies at each rebuild, scored on 10 greedy episodes by the balls' r_hat;
                 its result stores the scores and the guard's extra environment steps
+    gbrl-guard-pair  the same guard scoring on balls over stage 1's (s, a) itself
+                (guard_estimator="pair"), an estimate stage 2's updates never climbed
     gbrl-update, gbrl-refresh, gbrl-return      design variants (value_timing="update";
                 refresh_values=True; ball_values="return", the balls hold each stage 1 sample's
                 discounted return instead of the critic's Q)
@@ -137,6 +139,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-anchor10": ("variant: stage2_anchor=10 (tighter still)", {"stage2_anchor": 10.0}),
     "gbrl-guard": ("variant: stage2_guard=10 (deploys the best policy by the balls' r_hat)",
                    {"stage2_guard": 10}),
+    "gbrl-guard-pair": ("variant: stage2_guard=10 scored on balls over (s, a), no VAE",
+                        {"stage2_guard": 10, "guard_estimator": "pair"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -635,10 +639,15 @@ def _unseen_lines(rows):
 
 
 def _guard_lines(rows):
-    """Whether the guard's choice (its estimated return of the deployed policy against pi_1's)
-    agrees with the true success of the two (the guard row's and the zero-shot row's, seed by seed)."""
+    """For each guard row, whether the guard's choice (its estimated return of the deployed
+    policy against pi_1's) agrees with the true success of the two (the guard row's and the
+    zero-shot row's, seed by seed)."""
+    return [line for name in ROWS if name.startswith("gbrl-guard") for line in _guard_row_lines(rows, name)]
+
+
+def _guard_row_lines(rows, name):
     zero = {r["seed"]: r for r in rows.get("zero-shot", [])}
-    rs = [r for r in rows.get("gbrl-guard", []) if "guard" in r and r["seed"] in zero]
+    rs = [r for r in rows.get(name, []) if "guard" in r and r["seed"] in zero]
     if not rs:
         return []
     kept = agree = 0
@@ -653,7 +662,7 @@ def _guard_lines(rows):
             gains.append(gain)
             agree += gain > 0
         steps.append(r["guard"]["steps"])
-    return ["", (f"the guard (stage2_guard), {len(rs)} seeds: pi_1 kept in {kept}; another policy "
+    return ["", (f"the guard ({name}), {len(rs)} seeds: pi_1 kept in {kept}; another policy "
                  f"deployed in {len(gains)}, for a true success change against zero-shot of "
                  f"{_ms(gains) if gains else 'n/a'} (higher in {agree} of them); the guard's episodes "
                  f"took {np.median(steps):.0f} extra environment steps (median)")]

@@ -18,6 +18,7 @@ from granular_ball.regression import similarity_weights
 SEGMENTERS = ("gb", "kmeans", "dbscan")
 REPRESENTATIONS = ("vae", "observation")
 BALL_VALUES = ("critic", "return")   # the value a sample brings to Eq. 15: Q_i, or its return
+GUARD_ESTIMATORS = ("stage1", "pair")   # what scores stage 2's guard (guard.py)
 
 
 class ObservationEncoder:
@@ -39,6 +40,40 @@ class ObservationEncoder:
     def load_state_dict(self, state):
         if state:
             raise ValueError("a VAE's state cannot be loaded into the observation representation")
+
+
+class PairEncoder:
+    """A pair (s, a) represented by itself, without a VAE: s and a side by side, each column
+    divided by its standard deviation over the D* the encoder was trained on (1 where it is
+    constant), so that no unit outweighs another in the distances. What stage 2's guard scores
+    with when it must not share stage 2's representation (``guard_estimator="pair"``)."""
+
+    def __init__(self):
+        self.scale = None
+
+    def train(self, data, steps):
+        """Take each column's standard deviation over ``data`` (``steps`` is not used: nothing
+        is learnt by gradient)."""
+        std = _pairs(data["obs"], data["actions"]).std(axis=0)
+        self.scale = np.where(std > 0.0, std, 1.0)
+        return {}
+
+    def encode(self, obs, actions):
+        """The scaled pairs as C-contiguous float64 (the balls' input)."""
+        if self.scale is None:
+            raise RuntimeError("the pair encoder has not been trained on D* yet")
+        return np.ascontiguousarray(_pairs(obs, actions) / self.scale)
+
+    def state_dict(self):
+        return {} if self.scale is None else {"scale": self.scale.copy()}
+
+    def load_state_dict(self, state):
+        self.scale = np.asarray(state["scale"], dtype=np.float64) if state else None
+
+
+def _pairs(obs, actions):
+    return np.hstack([np.asarray(obs, dtype=np.float64),
+                      np.asarray(actions, dtype=np.float64).reshape(len(obs), -1)])
 
 
 class SegmentRegressor:

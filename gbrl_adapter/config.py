@@ -9,7 +9,7 @@ from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
 from granular_ball.cluster import SCOPES
 
 from .agents import AGENTS
-from .approximator import BALL_VALUES, REPRESENTATIONS, SEGMENTERS
+from .approximator import BALL_VALUES, GUARD_ESTIMATORS, REPRESENTATIONS, SEGMENTERS
 from .labels import VALUE_TIMINGS
 from .scenarios import SCENARIOS
 from .vae import VAE_REDUCTIONS
@@ -19,7 +19,7 @@ CHOICES = {  # every setting with a fixed set of values, taken from the module t
     "scenario": tuple(sorted(SCENARIOS)), "algo": AGENTS, "segmenter": SEGMENTERS,
     "scope": tuple(SCOPES), "value_timing": tuple(VALUE_TIMINGS), "representation": REPRESENTATIONS,
     "vae_reduction": tuple(VAE_REDUCTIONS), "ball_capacity_mode": tuple(CAPACITY_MODES),
-    "ball_merge": MERGE_RULES, "ball_values": BALL_VALUES}
+    "ball_merge": MERGE_RULES, "ball_values": BALL_VALUES, "guard_estimator": GUARD_ESTIMATORS}
 AT_LEAST = {  # integer settings: the smallest allowed value
     "seed": 0, "threads": 1, "pretrain_steps": 1, "finetune_steps": 0, "learning_starts": 0,
     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "batch_size": 1, "buffer_size": 1,
@@ -101,6 +101,9 @@ class Config:
     # stage 2's guard (a departure from the paper; 0: off): greedy episodes by which, at every
     # rebuild, the current policy and the best so far are scored on the balls' r_hat (guard.py)
     stage2_guard: int = 0
+    # what scores the guard's episodes: "stage1", a frozen copy of stage 1's VAE and balls; "pair",
+    # balls built on stage 1's D* over (s, a) itself, a representation stage 2 never updates against
+    guard_estimator: str = "stage1"
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):

@@ -7,8 +7,11 @@ greedy episodes of the current policy in the complex scenario, behind the same r
 training, from the same seeded starts each time, and sums r_hat (Eq. 15-16) along each. The
 current policy becomes the champion (at first the stage 1 policy pi_1) when its mean estimated
 return is strictly higher than the champion's; at the end of stage 2 the champion is deployed.
-The scores come from a frozen copy of the VAE and balls that stage 1 left, not from stage 2's
-rebuilds, so that every score is on one scale: one policy scores the same at every check. The
+The scores come from an estimator fixed at stage 2's start, not from stage 2's rebuilds, so that
+every score is on one scale: one policy scores the same at every check. ``guard_estimator``
+picks it: "stage1", a frozen copy of the VAE and balls that stage 1 left; or "pair", balls built
+on stage 1's samples over (s, a) itself, which stage 2's updates never climbed (its actor
+follows values from the VAE's balls, so it seeks out their errors, not this estimator's). The
 episodes are extra environment steps (``steps``), not training data.
 """
 
@@ -48,9 +51,10 @@ class PolicyGuard:
         self.history, self.steps = [], 0
 
     def start(self, trainer):
-        """At stage 2's start: pi_1 is the champion, the VAE and balls of now the estimator."""
+        """At stage 2's start: pi_1 is the champion; the estimator is fixed now
+        (``Trainer.guard_approximator``)."""
         self.champion = copy.deepcopy(trainer.agent.state_dict())
-        self.estimator = trainer.approximator_copy()
+        self.estimator = trainer.guard_approximator()
 
     def estimated_return(self, trainer, agent, env):
         """Mean over the guard's episodes of the summed r_hat of ``agent``'s greedy episodes."""
@@ -92,4 +96,4 @@ class PolicyGuard:
     def load_state_dict(self, state, trainer):
         self.champion, self.champion_score = state["champion"], state["champion_score"]
         self.history, self.steps = list(state["history"]), state["steps"]
-        self.estimator = trainer.approximator_copy(state["encoder"], state["regressor"])
+        self.estimator = trainer.guard_approximator(state["encoder"], state["regressor"])

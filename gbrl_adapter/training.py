@@ -38,7 +38,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .agents import AGENTS
-from .approximator import ObservationEncoder, ValueApproximator
+from .approximator import ObservationEncoder, PairEncoder, ValueApproximator
 from .buffers import ReplayBuffer, discounted_returns
 from .config import Config, with_predated
 from .guard import PolicyGuard, greedy_episode
@@ -145,10 +145,13 @@ class Trainer:
         """The simple and the complex scenario's ids, once each (a positive control uses one)."""
         return tuple(dict.fromkeys((self.simple_id, self.complex_id)))
 
-    def _new_encoder(self):
+    def _new_encoder(self, representation=None):
         c = self.config
-        if c.representation == "observation":
+        representation = representation or c.representation
+        if representation == "observation":
             return ObservationEncoder()
+        if representation == "pair":
+            return PairEncoder()
         return LatentEncoder(self._obs_dim, self._n_actions, latent_dim=c.latent_dim,
                              hidden=c.vae_hidden, dynamics=not c.vanilla_vae, lr=c.vae_lr,
                              kl_weight=c.kl_weight, beta=c.beta, scale_delta=c.scale_delta,
@@ -198,6 +201,23 @@ class Trainer:
         approximator.regressor = copy.deepcopy(self.approximator.regressor if regressor is None
                                                else regressor)
         return approximator
+
+    def guard_approximator(self, encoder_state=None, regressor=None):
+        """The guard's estimator (``guard_estimator``): with "stage1" a frozen copy of the VAE and
+        balls as stage 1 left them; with "pair" balls built on stage 1's samples over (s, a)
+        itself. Fitted now at stage 2's start, or from a checkpoint's ``encoder_state`` and
+        ``regressor``."""
+        if self.config.guard_estimator == "stage1":
+            return self.approximator_copy(encoder_state, regressor)
+        approximator = self._new_approximator(self._new_encoder("pair"))
+        if regressor is not None:
+            approximator.encoder.load_state_dict(encoder_state)
+            approximator.regressor = copy.deepcopy(regressor)
+            return approximator
+        data = {key: value[:self.stage1_size] for key, value in self.dstar.arrays().items()}
+        actions = self.vae_actions(data["actions"])
+        approximator.encoder.train({"obs": data["obs"], "actions": actions}, 0)
+        return approximator.fit(data["obs"], actions, data["rewards"], self._values[:self.stage1_size])
 
     def label_new_samples(self):
         """Give the D* samples collected since the last rebuild their r_hat from the current balls."""
@@ -551,7 +571,7 @@ class Trainer:
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
-FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard"}   # set when stage 2 starts: changeable only before then
+FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

@@ -9,7 +9,7 @@ from sklearn.cluster import DBSCAN, KMeans
 from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
-from gbrl_adapter.approximator import ObservationEncoder, ValueApproximator
+from gbrl_adapter.approximator import ObservationEncoder, PairEncoder, ValueApproximator
 from gbrl_adapter.vae import LatentEncoder
 
 
@@ -69,6 +69,25 @@ def test_observation_representation_is_eq15_over_s(scope):
     assert encoder.train({"obs": obs}, 10) == {} and encoder.state_dict() == {}
     with pytest.raises(ValueError, match="observation representation"):
         encoder.load_state_dict({"model": {}})
+
+
+def test_pair_encoder_scales_each_column_of_s_and_a_by_its_spread():
+    rng = np.random.default_rng(3)
+    obs = np.column_stack([rng.normal(0, 10.0, 200), np.full(200, 4.0)]).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(200, 1))
+    encoder = PairEncoder()
+    with pytest.raises(RuntimeError, match="not been trained"):
+        encoder.encode(obs, actions)
+    assert encoder.train({"obs": obs, "actions": actions}, steps=5) == {}
+    pairs = np.hstack([obs.astype(np.float64), actions])
+    expected = pairs / np.array([pairs[:, 0].std(), 1.0, pairs[:, 2].std()])   # a constant column keeps its unit
+    Z = encoder.encode(obs[:17], actions[:17].reshape(-1))                     # a flat action column too
+    assert Z.dtype == np.float64 and Z.flags.c_contiguous
+    np.testing.assert_allclose(Z, expected[:17], rtol=1e-12)
+    restored = PairEncoder()
+    restored.load_state_dict(encoder.state_dict())
+    np.testing.assert_array_equal(restored.encode(obs, actions), encoder.encode(obs, actions))
+    assert PairEncoder().state_dict() == {}
 
 
 def test_kmeans_segmenter_equals_brute_force(encoder):

@@ -61,7 +61,7 @@ def finetune_from(checkpoint, **overrides):
 
 
 @pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True},
-                                    {"stage2_guard": 2}])
+                                    {"stage2_guard": 2}, {"stage2_guard": 2, "guard_estimator": "pair"}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -434,13 +434,41 @@ def test_the_guard_scores_on_stage1s_frozen_balls(stage1):
                                                     else first["champion"])
 
 
+def test_the_pair_guard_scores_on_balls_over_stage1s_scaled_pairs(stage1):
+    """guard_estimator="pair": r_hat from a GranularBallRegressor fitted, with the run's ball
+    settings, on stage 1's (s, a) divided by their standard deviations and stage 1's rewards;
+    fixed through stage 2's rebuilds, and not the VAE's balls."""
+    from granular_ball import GranularBallRegressor
+
+    probe = Trainer.load(stage1)
+    data = probe.dstar.arrays()
+    pairs = np.hstack([data["obs"], data["actions"]]).astype(np.float64)
+    scale = pairs.std(axis=0)
+    c = probe.config
+    reference = GranularBallRegressor(n_neighbors=c.n_neighbors, scope=c.scope, min_capacity=c.min_capacity,
+                                      capacity_mode=c.ball_capacity_mode, merge=c.ball_merge,
+                                      split_iterations=c.ball_split_iterations)
+    reference.fit(pairs / scale, data["rewards"].astype(np.float64))
+    trainer = finetune_from(stage1, **GUARDED, guard_estimator="pair")
+    queries = pairs[::7] + np.random.default_rng(0).normal(0.0, 0.05, size=pairs[::7].shape)
+    obs, actions = queries[:, :probe._obs_dim].astype(np.float32), queries[:, probe._obs_dim:]
+    r_hat, _ = trainer.label(obs, actions, trainer.guard.estimator)
+    np.testing.assert_allclose(r_hat, reference.predict(np.hstack([obs.astype(np.float64), actions]) / scale),
+                               rtol=1e-12, atol=1e-12)
+    assert not np.allclose(r_hat, probe.label(obs, actions)[0])
+    assert [h["champion"] for h in trainer.guard.history][1] == max(
+        trainer.guard.history[0]["champion"], trainer.guard.history[0]["current"])
+
+
 def test_the_guard_is_off_by_default_and_with_the_reward(stage1):
     assert Trainer.load(stage1).guard is None
     assert Trainer.load(stage1, overrides={**GUARDED, "finetune_reward": True}).guard is None
 
 
-def test_the_guard_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
-    trainer = Trainer.load(stage1, run_dir=tmp_path, overrides={**GUARDED, "finetune_steps": 200})
+@pytest.mark.parametrize("estimator", ["stage1", "pair"])
+def test_the_guard_survives_a_checkpoint_mid_stage2(stage1, tmp_path, estimator):
+    trainer = Trainer.load(stage1, run_dir=tmp_path, overrides={**GUARDED, "finetune_steps": 200,
+                                                                "guard_estimator": estimator})
     trainer.finetune()
     trainer.stage = "finetune"                   # as if saved at step 200 of 300, after its check
     trainer.save()
@@ -455,3 +483,6 @@ def test_the_guard_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
     assert [h["step"] for h in resumed.guard.history] == [200, 300]
     with pytest.raises(ValueError, match="made with stage2_guard=2"):
         Trainer.load(tmp_path / CHECKPOINT, overrides={"stage2_guard": 3})
+    other = "pair" if estimator == "stage1" else "stage1"
+    with pytest.raises(ValueError, match=f"made with guard_estimator='?{estimator}"):
+        Trainer.load(tmp_path / CHECKPOINT, overrides={"guard_estimator": other})
