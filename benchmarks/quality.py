@@ -124,18 +124,37 @@ def _chunked(X, order):
     return gbc.predict(X)
 
 
+STREAMS = 5   # shuffled streams per set, and 90% subsamples for the fit's own sensitivity
+
+
 def partial_fit_table(*suites):
-    """ARI against the truth of one fit and of partial_fit over 10 chunks (a shuffled stream,
-    and the rows in the data set's own order, which some sets sort by class)."""
+    """ARI against the truth of one fit and of partial_fit over 10 chunks (shuffled streams, and
+    the rows in the data set's own order, which some sets sort by class), with the control: how
+    far one fit moves when 10% of the rows are left out."""
     lines = [f"**partial_fit over {CHUNKS} chunks against one fit: ARI against the true labels**",
-             "", "| data | rows | fit | chunks, shuffled | chunks - fit | chunks, in file order | "
-             "chunks - fit |", "|---|---:|---:|---:|---:|---:|---:|"]
+             "", "| data | rows | fit | fit of 90% of the rows - fit (mean, min) | "
+             f"chunks, {STREAMS} shuffled streams - fit (mean, min) | chunks, in file order - fit |",
+             "|---|---:|---:|---:|---:|---:|"]
+    met = {"shuffled": 0, "in file order": 0}
+    unstable_misses, n_sets = 0, 0
     for data, X, y in [row for suite in suites for row in suite]:
         fit = adjusted_rand_score(y, GranularBallClustering().fit_predict(X))
-        shuffled = adjusted_rand_score(y, _chunked(X, np.random.default_rng(0).permutation(len(X))))
-        in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X))))
-        lines.append(f"| {data} | {len(X)} | {fit:.2f} | {shuffled:.2f} | {shuffled - fit:+.2f} | "
-                     f"{in_order:.2f} | {in_order - fit:+.2f} |")
+        keep = [np.random.default_rng(s).random(len(X)) < 0.9 for s in range(STREAMS)]
+        sub = [adjusted_rand_score(y[k], GranularBallClustering().fit_predict(X[k])) - fit for k in keep]
+        shuffled = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)))) - fit
+                    for s in range(STREAMS)]
+        in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)))) - fit
+        misses = [np.mean(shuffled) < -0.02, in_order < -0.02]
+        met["shuffled"] += not misses[0]
+        met["in file order"] += not misses[1]
+        unstable_misses += any(misses) and min(sub) < -0.02
+        n_sets += 1
+        lines.append(f"| {data} | {len(X)} | {fit:.2f} | {np.mean(sub):+.2f}, {min(sub):+.2f} | "
+                     f"{np.mean(shuffled):+.2f}, {min(shuffled):+.2f} | {in_order:+.2f} |")
+    lines += ["", f"Within 0.02 of one fit (or above it): {met['shuffled']} of {n_sets} sets on "
+              f"the shuffled streams' mean, {met['in file order']} of {n_sets} in file order. Of the "
+              f"sets that miss in either, {unstable_misses} are sets where one fit itself loses more "
+              "than 0.02 when 10% of the rows are left out."]
     return "\n".join(lines)
 
 

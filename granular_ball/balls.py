@@ -191,6 +191,12 @@ class GranularBalls(_RatioSearch):
         """Input row indices of the rows in ``ball``."""
         return self.order[self.offsets[ball]:self.offsets[ball + 1]]
 
+    def row_balls(self):
+        """The ball of each row the balls hold, by the row's id in ``order``."""
+        balls = np.empty(self.order.shape[0], dtype=np.int64)
+        balls[self.order] = np.repeat(np.arange(self.n_balls), self.sizes)
+        return balls
+
     def row_labels(self, n=None):
         """Cluster of each of ``n`` input rows, in input order; -1 for a row no ball holds.
         The default n, the number of rows the balls hold, suits balls over all the input rows."""
@@ -231,6 +237,26 @@ class BallSummaries(_RatioSearch):
     @property
     def n_clusters(self):
         return int(self.ball_labels.max()) + 1 if self.n_balls else 0
+
+
+def split_with_summaries(summaries, X, min_capacity, capacity_mode="reject", split_test="dm",
+                         split_iterations=0, sample_weight=None):
+    """The balls of a chunk's rows ``X`` (n, d) together with the balls before (``summaries``,
+    ``BallSummaries`` or ``GranularBalls``), which take part as rows: each at its centre,
+    weighing its mass (``partial_fit``). The new balls' radii count each old ball's own spread:
+    a member's distance to its new ball's centre c is sqrt(|p - c|^2 + u_p^2), u_p the old
+    ball's radius (0 for a row of ``X``), a member's mean distance if its rows lay at u_p from p
+    orthogonally to p - c. Returns the ``BallSummaries`` and the new ball of each row of ``X``."""
+    m = summaries.n_balls
+    rows = np.vstack([summaries.centers, np.asarray(X, dtype=np.float64)])
+    weights = np.concatenate([summaries.masses, np.ones(X.shape[0]) if sample_weight is None
+                              else np.asarray(sample_weight, dtype=np.float64)])
+    spread = np.concatenate([summaries.radii, np.zeros(X.shape[0])])
+    balls = split_into_balls(rows, min_capacity, capacity_mode, split_test, split_iterations, weights)
+    ball_of = balls.row_balls()
+    distance = np.sqrt(np.sum((rows - balls.centers[ball_of]) ** 2, axis=1) + spread ** 2)
+    radii = np.bincount(ball_of, weights * distance, balls.n_balls) / balls.masses
+    return BallSummaries(balls.centers.copy(), radii, balls.masses), ball_of[m:]
 
 
 def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0,

@@ -20,6 +20,7 @@ from .balls import (
     GranularBalls,
     merge_balls,
     split_into_balls,
+    split_with_summaries,
 )
 
 MAX_TOTAL_WEIGHT = 2.0**53   # sums of weights up to this stay exact for integers, and in range
@@ -196,13 +197,15 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         return self
 
     def partial_fit(self, X, y=None, sample_weight=None):
-        """Add a chunk of rows: split it into balls, add them to the balls of the chunks before
-        (or of ``fit``), and merge all the balls again (the density merge).
+        """Add a chunk of rows: split it into balls together with the balls before (of the
+        chunks before, or of ``fit``), each of which takes part as one row at its centre weighing
+        its mass, and merge the new balls by density.
 
         Only the balls are kept (centre, radius and mass of each, ``balls.BallSummaries``), so
         memory grows with the balls, not the rows; ``kneighbors`` needs the rows and is not
-        available after it. A chunk's balls never take rows of another chunk. The first call
-        fixes ``scale_exponent_``; a later chunk beyond that range is refused.
+        available after it. A new ball's radius counts the spread of the old balls it took in
+        (``balls.split_with_summaries``). The first call is ``fit`` on the chunk and fixes
+        ``scale_exponent_``; a later chunk beyond that range is refused.
 
         Parameters
         ----------
@@ -227,19 +230,25 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         if first:
             self.scale_exponent_ = safe_exponent(X)
         X = scaled(X, self.scale_exponent_, what="this chunk")
-        chunk, rows, total = self._split(X, sample_weight)
-        if not first:
+        weight, rows, total = self._weights(X, sample_weight)
+        kept = X if rows is None else X[rows]
+        if first:
+            chunk = split_into_balls(kept, self.min_capacity, self.capacity_mode, self.split_test,
+                                     self.split_iterations, weight)
+            summaries, chunk_ball = BallSummaries.joined([chunk]), chunk.row_balls()
+        else:
             total += float(self.balls_.masses.sum())
-        summaries = BallSummaries.joined([chunk] if first else [self.balls_, chunk])
+            summaries, chunk_ball = split_with_summaries(
+                self.balls_, kept, self.min_capacity, self.capacity_mode, self.split_test,
+                self.split_iterations, weight)
         self._merge(summaries, total)
         self.balls_ = summaries
-        chunk.set_labels(summaries.ball_labels[summaries.n_balls - chunk.n_balls:])
-        self.labels_ = self._row_labels(chunk, X, rows)
+        self.labels_ = self._labels_of_kept(summaries.ball_labels[chunk_ball], X, rows)
         return self
 
-    def _split(self, X, sample_weight):
-        """The balls of ``X``'s rows of positive weight (rows in the model's units), the ids of
-        those rows (None: all of them) and their total weight (``fit``'s sample_weight)."""
+    def _weights(self, X, sample_weight):
+        """``fit``'s sample_weight validated: the weights of the rows of positive weight (None:
+        all weigh 1), the ids of those rows (None: all of them) and their total weight."""
         weight, rows, total = None, None, X.shape[0]
         if sample_weight is not None:
             weight = _check_sample_weight(sample_weight, X, dtype=np.float64,
@@ -254,6 +263,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             if (weight == 0.0).any():
                 rows = np.flatnonzero(weight > 0.0)
                 weight = weight[rows]
+        return weight, rows, total
+
+    def _split(self, X, sample_weight):
+        """The balls of ``X``'s rows of positive weight (rows in the model's units), the ids of
+        those rows (None: all of them) and their total weight (``fit``'s sample_weight)."""
+        weight, rows, total = self._weights(X, sample_weight)
         balls = split_into_balls(X if rows is None else X[rows], self.min_capacity,
                                  self.capacity_mode, self.split_test, self.split_iterations,
                                  weight, rows)
@@ -278,11 +293,19 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """The cluster of each row of ``X`` from the labelled ``balls`` of its rows ``rows``
         (None: all); a row of weight 0 takes that of its ball by Eq. 16 in ``balls_``."""
         labels = balls.row_labels(X.shape[0])
-        if rows is not None:
-            left_out = np.ones(X.shape[0], dtype=bool)
-            left_out[rows] = False
-            labels[left_out] = self.balls_.ball_labels[self._predict_ball(
-                np.ascontiguousarray(X[left_out], dtype=np.float64))]
+        return labels if rows is None else self._labels_of_kept(labels[rows], X, rows)
+
+    def _labels_of_kept(self, kept_labels, X, rows):
+        """The cluster of each row of ``X``, given those of its rows of positive weight
+        ``rows`` (None: all); a row of weight 0 takes that of its ball by Eq. 16 in ``balls_``."""
+        if rows is None:
+            return kept_labels
+        labels = np.empty(X.shape[0], dtype=np.int64)
+        labels[rows] = kept_labels
+        left_out = np.ones(X.shape[0], dtype=bool)
+        left_out[rows] = False
+        labels[left_out] = self.balls_.ball_labels[self._predict_ball(
+            np.ascontiguousarray(X[left_out], dtype=np.float64))]
         return labels
 
     def __setstate__(self, state):

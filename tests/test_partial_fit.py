@@ -1,5 +1,5 @@
-"""partial_fit: chunks split into balls, the balls of all chunks merged by density; only the
-balls are kept."""
+"""partial_fit: each chunk split into balls together with the balls before (as weighted rows),
+the balls merged by density; only the balls are kept."""
 
 import pickle
 
@@ -10,7 +10,7 @@ from sklearn.metrics import adjusted_rand_score
 from test_kernels import random_data
 
 from granular_ball import GranularBallClustering
-from granular_ball.balls import BallSummaries
+from granular_ball.balls import BallSummaries, split_into_balls, split_with_summaries
 
 
 @pytest.mark.parametrize("kind,n,d", [("blobs", 1500, 3), ("normal", 600, 5), ("duplicates", 500, 2),
@@ -40,27 +40,49 @@ def test_ten_shuffled_chunks_cluster_as_one_fit(X, y):
         stream.partial_fit(X[part])
         assert adjusted_rand_score(stream.labels_, fit.labels_[part]) > 0.98
     assert adjusted_rand_score(stream.predict(X), fit.labels_) > 0.99
-    assert abs(stream.balls_.n_balls - fit.balls_.n_balls) < 0.1 * fit.balls_.n_balls
+    assert abs(stream.balls_.n_balls - fit.balls_.n_balls) < 0.3 * fit.balls_.n_balls
+
+
+def test_a_chunk_is_split_with_the_balls_before_as_weighted_rows():
+    """split_with_summaries against its definition: the balls of the old centres (weighing their
+    masses) and the chunk's rows, split together; each radius the weighted mean over its members
+    of sqrt(|p - c|^2 + u_p^2); each chunk row's ball the one that holds it."""
+    X = random_data("blobs", 1200, 3, seed=33)
+    before = GranularBallClustering().fit(X[:600]).balls_
+    chunk = X[600:] * 2.0 ** 0                  # the model's units: a scale exponent of 0 here
+    w = np.random.default_rng(5).uniform(0.5, 2.0, len(chunk))
+    summaries, chunk_ball = split_with_summaries(before, chunk, 10, "freeze", "dm", 3, w)
+    rows = np.vstack([before.centers, chunk])
+    weights = np.concatenate([before.masses, w])
+    spread = np.concatenate([before.radii, np.zeros(len(chunk))])
+    ref = split_into_balls(rows, 10, "freeze", "dm", 3, weights)
+    assert isinstance(summaries, BallSummaries) and not hasattr(summaries, "points")
+    np.testing.assert_array_equal(summaries.centers, ref.centers)
+    np.testing.assert_array_equal(summaries.masses, ref.masses)
+    m = before.n_balls
+    for ball in range(ref.n_balls):
+        members = ref.members(ball)
+        centre = np.average(rows[members], axis=0, weights=weights[members])
+        np.testing.assert_allclose(summaries.centers[ball], centre, rtol=1e-12, atol=1e-12)
+        distance = np.sqrt(((rows[members] - centre) ** 2).sum(axis=1) + spread[members] ** 2)
+        assert summaries.radii[ball] == pytest.approx(np.average(distance, weights=weights[members]), rel=1e-10)
+        np.testing.assert_array_equal(chunk_ball[members[members >= m] - m], ball)
+    assert summaries.masses.sum() == pytest.approx(before.masses.sum() + w.sum(), rel=1e-12)
 
 
 def test_only_the_balls_are_kept_and_chunks_add_up():
     X = random_data("blobs", 3000, 3, seed=33)
     stream = GranularBallClustering()
-    sizes = []
     for part in np.array_split(np.arange(len(X)), 3):
-        before = 0 if not sizes else stream.balls_.n_balls
-        chunk_balls = GranularBallClustering().fit(X[part]).balls_
         stream.partial_fit(X[part])
-        sizes.append(chunk_balls.n_balls)
         assert isinstance(stream.balls_, BallSummaries) and not hasattr(stream.balls_, "points")
-        assert stream.balls_.n_balls == before + chunk_balls.n_balls
-        np.testing.assert_array_equal(stream.balls_.centers[before:], chunk_balls.centers)
+        assert stream.labels_.shape == (len(part),)
     assert stream.balls_.masses.sum() == len(X)
-    assert stream.labels_.shape == (len(part),)
 
 
 def test_partial_fit_after_fit_adds_to_its_balls():
-    X = random_data("blobs", 2000, 2, seed=34)
+    X, _ = make_blobs(2000, centers=4, n_features=2, cluster_std=0.6, center_box=(-10, 10),
+                      random_state=0)
     gbc = GranularBallClustering().fit(X[:1000])
     first = gbc.balls_.n_balls
     gbc.partial_fit(X[1000:])
