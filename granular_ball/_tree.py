@@ -253,6 +253,38 @@ _PAIRWISE = 32   # balls of up to this many rows look for repeats pair by pair
 
 
 @njit(cache=True)
+def _sift(keys, perm, root, end):
+    """Heap sort's sift-down of ``perm[root]`` within ``perm[:end]``, ordered by ``keys[perm]``
+    (ties by position in ``keys``)."""
+    while True:
+        child = 2 * root + 1
+        if child >= end:
+            return
+        if child + 1 < end and (keys[perm[child + 1]] > keys[perm[child]] or (
+                keys[perm[child + 1]] == keys[perm[child]] and perm[child + 1] > perm[child])):
+            child += 1
+        a, c = perm[root], perm[child]
+        if keys[c] > keys[a] or (keys[c] == keys[a] and c > a):
+            perm[root], perm[child] = c, a
+            root = child
+        else:
+            return
+
+
+@njit(cache=True)
+def _argsort(keys, n):
+    """The permutation that sorts ``keys[:n]`` (uint64) ascending, ties by position: a heap
+    sort in plain loops (numba's own sorts take seconds to compile)."""
+    perm = np.arange(n)
+    for root in range(n // 2 - 1, -1, -1):
+        _sift(keys, perm, root, n)
+    for end in range(n - 1, 0, -1):
+        perm[0], perm[end] = perm[end], perm[0]
+        _sift(keys, perm, 0, end)
+    return perm
+
+
+@njit(cache=True)
 def row_runs(bits, order, offsets):
     """The runs of repeated rows in each ball, for ``scan_rows``: in every ball that holds two
     bitwise-equal rows, the rows are reordered so that each distinct row's copies are
@@ -261,6 +293,7 @@ def row_runs(bits, order, offsets):
     ``(run_ptr, run_start)``: ball b's runs start at positions ``run_start[run_ptr[b]:run_ptr[b +
     1]]`` (none for a ball without repeats)."""
     m = offsets.shape[0] - 1
+    d = bits.shape[1]
     run_ptr = np.zeros(m + 1, dtype=np.int64)
     starts = np.empty(16, dtype=np.int64)
     n_runs = 0
@@ -287,7 +320,7 @@ def row_runs(bits, order, offsets):
                     break
             if not repeated:
                 continue
-        perm = np.argsort(keys)
+        perm = _argsort(buffer, hi - lo)
         for j in range(1, hi - lo):
             if keys[perm[j]] == keys[perm[j - 1]] and _same_row(bits, lo + perm[j], lo + perm[j - 1]):
                 repeated = True
@@ -299,6 +332,7 @@ def row_runs(bits, order, offsets):
         new_order = np.empty(hi - lo, dtype=order.dtype)
         src = np.empty(hi - lo, dtype=np.int64)
         taken = np.zeros(hi - lo, dtype=np.bool_)
+        ids = np.empty(hi - lo, dtype=np.uint64)     # row ids, >= 0, sorted as uint64
         pos = 0
         j = 0
         while j < hi - lo:
@@ -309,30 +343,38 @@ def row_runs(bits, order, offsets):
                 if taken[e]:
                     continue
                 first = lo + perm[e]
-                members = np.empty(g - e, dtype=np.int64)
                 count = 0
                 for f in range(e, g):
                     if not taken[f] and _same_row(bits, lo + perm[f], first):
                         taken[f] = True
-                        members[count] = lo + perm[f]
+                        ids[count] = np.uint64(order[lo + perm[f]])
                         count += 1
-                members = members[:count]
-                idx = np.sort(order[members])
+                ascending = _argsort(ids, count)
                 if n_runs == starts.shape[0]:
-                    starts = np.concatenate((starts, np.empty(starts.shape[0], dtype=np.int64)))
+                    grown = np.empty(2 * starts.shape[0], dtype=np.int64)
+                    for r in range(n_runs):
+                        grown[r] = starts[r]
+                    starts = grown
                 starts[n_runs] = lo + pos
                 n_runs += 1
-                for f in range(len(members)):
-                    new_order[pos + f] = idx[f]
+                for f in range(count):
+                    new_order[pos + f] = np.int64(ids[ascending[f]])
                     src[pos + f] = first
-                pos += len(members)
+                pos += count
             j = g
-        rows = bits[src].copy()
+        rows = np.empty((hi - lo, d), dtype=bits.dtype)
+        for e in range(hi - lo):
+            for t in range(d):
+                rows[e, t] = bits[src[e], t]
         for e in range(hi - lo):
             order[lo + e] = new_order[e]
-            bits[lo + e] = rows[e]
+            for t in range(d):
+                bits[lo + e, t] = rows[e, t]
         run_ptr[b + 1] = n_runs
-    return run_ptr, starts[:n_runs].copy()
+    out = np.empty(n_runs, dtype=np.int64)
+    for r in range(n_runs):
+        out[r] = starts[r]
+    return run_ptr, out
 
 
 @njit(cache=True)

@@ -459,3 +459,16 @@ def test_disjoint_set_gives_connected_components_rooted_at_their_smallest_elemen
         assert r == np.flatnonzero(roots == r).min()
     np.testing.assert_array_equal([find(parent, i) for i in range(n)], roots)
     assert all(parent[i] == roots[i] for i in range(n))      # find compressed every path
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 17, 1000])
+def test_argsort_kernel_is_numpys_stable_argsort(n):
+    """``_tree._argsort`` (the heap sort that row_runs uses) against np.argsort(kind="stable"),
+    on keys with many ties and on the extremes of uint64, sorting a prefix of the buffer."""
+    from granular_ball import _tree
+
+    rng = np.random.default_rng(n)
+    for keys in (rng.integers(0, 5, n + 3).astype(np.uint64),
+                 rng.integers(0, np.iinfo(np.uint64).max, n + 3, dtype=np.uint64, endpoint=True),
+                 np.full(n + 3, np.iinfo(np.uint64).max, dtype=np.uint64)):
+        np.testing.assert_array_equal(_tree._argsort(keys, n), np.argsort(keys[:n], kind="stable"))
