@@ -559,8 +559,10 @@ def merge_balls(balls, rule, min_samples, min_cluster_size, graph_neighbors=GRAP
     if rule == "extent":
         return merge_overlapping(balls, extent_scale(balls.centers.shape[1]))
     if rule == "density":
-        return merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors, graph_eps,
-                                n_clusters)
+        labels = merge_by_density(balls, min_samples, min_cluster_size, graph_neighbors,
+                                  graph_eps, n_clusters)
+        release_free_memory()       # the graph and hierarchy, freed by now (``_memory``)
+        return labels
     raise ValueError(f"merge rule must be one of {', '.join(MERGE_RULES)}, got {rule!r}")
 
 
