@@ -82,7 +82,7 @@ def graph_edges(nbr_idx, nbr_dist, core):
     start = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
         for r in _others(nbr_idx, i, k, cols):
-            j = nbr_idx[i, r]
+            j = np.int64(nbr_idx[i, r])
             if j > i or not _lists(nbr_idx, j, k, i, cols_j):
                 start[min(i, j) + 1] += 1
     for lo in range(m):
@@ -92,7 +92,7 @@ def graph_edges(nbr_idx, nbr_dist, core):
     weight = np.empty(start[m])
     for i in range(m):
         for r in _others(nbr_idx, i, k, cols):
-            j = nbr_idx[i, r]
+            j = np.int64(nbr_idx[i, r])
             if j < i and _lists(nbr_idx, j, k, i, cols_j):
                 continue
             lo = min(i, j)

@@ -91,6 +91,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, shrink, part, pa
     k = best_d.shape[1] - 1
     bound = np.empty(n_blocks)              # a min-heap of the blocks' lower bounds from A
     ids = np.empty(n_blocks, dtype=np.int64)
+    top = np.int64(0)                       # not the literal 0, which numba would compile apart
     for A in range(part, n_blocks, parts):
         a0, a1 = b_first[A], b_stop[A]
         for B in range(n_blocks):
@@ -109,7 +110,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, shrink, part, pa
             B = ids[0]
             left -= 1
             bound[0], ids[0] = bound[left], ids[left]
-            _sift_down(bound, ids, 0, left)
+            _sift_down(bound, ids, top, left)
             b0, b1 = b_first[B], b_stop[B]
             dots = C[a0:a1] @ C[b0:b1].T
             for i in range(a0, a1):

@@ -278,9 +278,10 @@ def _argsort(keys, n):
     perm = np.arange(n)
     for root in range(n // 2 - 1, -1, -1):
         _sift(keys, perm, root, n)
+    top = np.int64(0)                   # not the literal 0, which numba would compile apart
     for end in range(n - 1, 0, -1):
         perm[0], perm[end] = perm[end], perm[0]
-        _sift(keys, perm, 0, end)
+        _sift(keys, perm, top, end)
     return perm
 
 
@@ -343,7 +344,7 @@ def row_runs(bits, order, offsets):
                 if taken[e]:
                     continue
                 first = lo + perm[e]
-                count = 0
+                count = np.int64(0)         # not a literal (see _argsort)
                 for f in range(e, g):
                     if not taken[f] and _same_row(bits, lo + perm[f], first):
                         taken[f] = True
