@@ -158,16 +158,19 @@ def _timed(fn):
     return time.perf_counter() - start
 
 
+# The first calls whose kernels the cold-compile probe compiles (``g``: granular_ball, ``np``).
+FIRST_CALLS = ("X = np.random.default_rng(0).normal(size=(500, 3)); "
+               "m = g.GranularBallClustering().fit(X); m.predict(X); m.kneighbors(X, 3); "
+               "g.GranularBallRegressor().fit(X, X[:, 0]).predict(X); "
+               "g.GranularBallClustering().fit(np.random.default_rng(0).normal(size=(500, 12)))")
+
+
 def compile_and_import():
     """Cold-cache compile (import and first fit, predict, kneighbors, regressor, and a 12-D fit
     for the block search) and warm import, in subprocesses; and the import of sklearn.base alone
     (the estimators' base classes), the part of the import this package does not control."""
     probe = ("import time; t = time.perf_counter(); import granular_ball as g; import numpy as np; "
-             "t1 = time.perf_counter(); X = np.random.default_rng(0).normal(size=(500, 3)); "
-             "m = g.GranularBallClustering().fit(X); m.predict(X); m.kneighbors(X, 3); "
-             "g.GranularBallRegressor().fit(X, X[:, 0]).predict(X); "
-             "g.GranularBallClustering().fit(np.random.default_rng(0).normal(size=(500, 12))); "
-             "print(t1 - t, time.perf_counter() - t)")
+             f"t1 = time.perf_counter(); {FIRST_CALLS}; print(t1 - t, time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         cold = float(subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
