@@ -34,16 +34,19 @@ def worker():
     import resource
     import time
 
+    def cpu():
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return usage.ru_utime + usage.ru_stime
+
+    start, start_cpu = time.perf_counter(), cpu()      # numba's import counted, as in the probe
     from numba.core import event
     from numba.core.registry import CPUDispatcher
 
     recorder = event.RecordingListener()
     event.register("numba:compile", recorder)
-    start = time.perf_counter()
     import granular_ball as g
     exec(FIRST_CALLS, {"g": g, "np": np})
-    wall = time.perf_counter() - start
-    usage = resource.getrusage(resource.RUSAGE_SELF)
+    wall, cpu_s = time.perf_counter() - start, cpu() - start_cpu
     own, stack = {}, []
     for stamp, ev in recorder.buffer:
         func = ev.data["dispatcher"].py_func
@@ -60,7 +63,7 @@ def worker():
     signatures = {f"{d.py_func.__module__}.{d.py_func.__name__}": [str(s) for s in d.signatures]
                   for d in gc.get_objects() if isinstance(d, CPUDispatcher)
                   and d.py_func.__module__.startswith("granular_ball") and d.signatures}
-    print(json.dumps({"wall": wall, "cpu": usage.ru_utime + usage.ru_stime, "own": own,
+    print(json.dumps({"wall": wall, "cpu": cpu_s, "own": own,
                       "signatures": signatures}))
 
 
@@ -75,20 +78,26 @@ def run(opt):
     return json.loads(out.strip().splitlines()[-1])
 
 
+def _median(values):
+    return float(np.median(values))
+
+
 def report(runs, top):
-    med = lambda values: float(np.median(values))
+    """The runs' medians: times, kernels and signatures (kernels compiled more than once listed
+    with theirs), and the ``top`` kernels by their own compile time."""
     sigs = runs[0]["signatures"]
-    lines = [f"{len(runs)} cold-cache runs: wall {med([r['wall'] for r in runs]):.1f} s, "
-             f"CPU {med([r['cpu'] for r in runs]):.1f} s (medians); "
+    lines = [f"{len(runs)} cold-cache runs: wall {_median([r['wall'] for r in runs]):.1f} s, "
+             f"CPU {_median([r['cpu'] for r in runs]):.1f} s (medians); "
              f"{len(sigs)} kernels, {sum(len(s) for s in sigs.values())} signatures"]
     for name, sig in sorted(sigs.items()):
         if len(sig) > 1:
             lines += [f"{name}: {len(sig)} signatures"] + [f"    {s}" for s in sig]
     names = set().union(*[r["own"] for r in runs])
-    own = {n: med([r["own"].get(n, 0.0) for r in runs]) for n in names}
+    own = {n: _median([r["own"].get(n, 0.0) for r in runs]) for n in names}
     lines += ["", "| kernel | own compile s (median) |", "|---|---:|"]
     lines += [f"| {n} | {t:.2f} |" for n, t in sorted(own.items(), key=lambda kv: -kv[1])[:top]]
-    lines.append(f"| (all {len(own)}) | {sum(own.values()):.2f} |")
+    lines.append(f"| (sum of the medians, {len(own)} entries, numba's own included) | "
+                 f"{sum(own.values()):.2f} |")
     return "\n".join(lines)
 
 
