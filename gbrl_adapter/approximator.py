@@ -19,6 +19,8 @@ SEGMENTERS = ("gb", "kmeans", "dbscan")
 REPRESENTATIONS = ("vae", "observation")
 BALL_VALUES = ("critic", "return")   # the value a sample brings to Eq. 15: Q_i, or its return
 GUARD_ESTIMATORS = ("stage1", "pair")   # what scores stage 2's guard (guard.py)
+# The support's edge (``ValueApproximator.support_radius``): this quantile of D*'s own distances
+SUPPORT_QUANTILE = 0.99
 
 
 class ObservationEncoder:
@@ -162,6 +164,7 @@ class ValueApproximator:
         self.capacity_mode, self.merge, self.split_iterations = capacity_mode, merge, split_iterations
         self.segmenter_params, self.seed = dict(segmenter_params or {}), seed
         self.regressor = None
+        self._support = (None, None)     # (regressor, its support_radius)
 
     def fit(self, obs, actions, rewards, values):
         """Encode D*, build the segmentation (the balls, Eq. 10-14) and keep r and Q per sample."""
@@ -185,10 +188,42 @@ class ValueApproximator:
             return self.regressor.clusterer_.balls_.n_balls
         return len(self.regressor._members)
 
-    def predict(self, obs, actions):
-        """(r_hat, Q_hat) for a batch of pairs (Eq. 15), each of shape (n,)."""
+    def predict(self, obs, actions, return_known=False):
+        """(r_hat, Q_hat) for a batch of pairs (Eq. 15), each of shape (n,); with
+        ``return_known`` also whether each pair lies within D*'s support: its mean distance to
+        its k neighbours in z at most ``support_radius`` (segmenter "gb" only)."""
         if self.regressor is None:
             raise RuntimeError("the approximator has not been fitted on D* yet")
         Z = self.encoder.encode(obs, actions)          # C-contiguous float64, the fitted width
+        if return_known:
+            if self.segmenter != "gb":
+                raise ValueError(f"the support of D* is measured with the balls (segmenter 'gb'), "
+                                 f"not {self.segmenter!r}")
+            y, distance = self.regressor.predict(Z, check_input=False, return_distance=True)
+            return y[:, 0], y[:, 1], distance <= self.support_radius
         y = self.regressor.predict(Z, check_input=False) if self.segmenter == "gb" else self.regressor.predict(Z)
         return y[:, 0], y[:, 1]
+
+    @property
+    def support_radius(self):
+        """The edge of the region the balls know: the ``SUPPORT_QUANTILE`` quantile, over D*'s
+        samples, of each one's mean distance in z to its k nearest other samples, sought as a
+        query's neighbours are (Eq. 15-16's scope). A pair beyond it is MOReL's "unknown" pair
+        (Kidambi et al., 2020), with this distance in place of an ensemble's disagreement.
+        Computed once per fitted regressor, from the rows it holds."""
+        regressor, radius = self._support
+        if regressor is not self.regressor:
+            clusterer = self.regressor.clusterer_
+            points = clusterer.balls_.points
+            k = min(self.n_neighbors, len(points) - 1)
+            if k < 1:
+                radius = 0.0
+            else:
+                dist, _ = clusterer._scoped_kneighbors(points, k + 1, self.scope)
+                # each sample's own row is a neighbour at distance 0 when Eq. 16 assigns it to
+                # the ball that holds it (scope "ball"); otherwise its k nearest are all others
+                others = np.where(dist[:, :1] == 0.0, dist[:, 1:], dist[:, :k])
+                radius = float(np.ldexp(np.quantile(others.mean(axis=1), SUPPORT_QUANTILE),
+                                        -clusterer.scale_exponent_))
+            self._support = (self.regressor, radius)
+        return radius

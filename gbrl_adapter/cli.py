@@ -73,6 +73,9 @@ HELP = {
     "stage2_guard": "stage 2 (reward-free): greedy episodes by which, at every rebuild, the current "
                     "policy and the best so far are scored on the balls' r_hat; the best is deployed "
                     "at the end (0: off, the paper's)",
+    "stage2_halt": "stage 2 (reward-free): kappa of MOReL's pessimism; a pair farther from D*'s "
+                   "samples in z than the 99th percentile of their own neighbour distances halts "
+                   "with reward -kappa (0: off, the paper's)",
     "guard_estimator": "what scores the guard's episodes: stage1 (a frozen copy of stage 1's VAE and "
                        "balls) or pair (balls on stage 1's samples over (s, a) itself, no VAE)",
     "ball_values": "Eq. 15's value of a stage 1 sample: critic (its Q(s, a), the paper) or return (the "

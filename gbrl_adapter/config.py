@@ -27,7 +27,7 @@ AT_LEAST = {  # integer settings: the smallest allowed value
     "min_capacity": 1, "ball_split_iterations": 0, "n_neighbors": 1, "rebuild_every": 1,
     "stage2_guard": 0}
 NON_NEGATIVE = ("exploration_noise", "preact_penalty", "preact_limit", "kl_weight", "beta",
-                "stage2_anchor")
+                "stage2_anchor", "stage2_halt")
 POSITIVE = ("vae_lr", "actor_lr", "critic_lr")    # the last two may be None: the algorithm's own
 FLAGS = ("finetune_reward", "vanilla_vae", "conditional_decoder", "scale_delta", "refresh_values")
 
@@ -104,6 +104,9 @@ class Config:
     # what scores the guard's episodes: "stage1", a frozen copy of stage 1's VAE and balls; "pair",
     # balls built on stage 1's D* over (s, a) itself, a representation stage 2 never updates against
     guard_estimator: str = "stage1"
+    # stage 2's pessimism (a departure from the paper; 0: off): a pair outside D*'s support
+    # halts with reward -stage2_halt (MOReL's pessimistic MDP; Trainer._known)
+    stage2_halt: float = 0.0
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -141,6 +144,10 @@ class Config:
             raise ConfigError("refresh_values", self.refresh_values,
                               "must be false with ball_values='return': stage 2's samples have no "
                               "reward to sum")
+        if self.stage2_halt > 0.0 and self.segmenter != "gb":
+            raise ConfigError("stage2_halt", self.stage2_halt,
+                              f"must be 0 with segmenter={self.segmenter!r}: D*'s support is "
+                              "measured with the balls (segmenter gb)")
         if not isinstance(self.segmenter_params, dict):
             raise ConfigError("segmenter_params", self.segmenter_params, "must be a dict")
         if self.segmenter == "gb" and self.segmenter_params:

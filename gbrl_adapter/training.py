@@ -396,11 +396,24 @@ class Trainer:
                 self._periodic(steps)
 
     def label_transitions(self, obs, actions, next_obs):
-        """r_hat at (s, a) and Q_hat at (s', pi'(s')) (Eq. 3, 15), in one look-up."""
+        """r_hat at (s, a) and Q_hat at (s', pi'(s')) (Eq. 3, 15), in one look-up; with
+        ``stage2_halt`` a pair outside D*'s support halts (``_known``)."""
         n = len(obs)
         nxt = self.agent.target_actions(next_obs).reshape(n, -1)
-        r_hat, q_hat = self.label(np.concatenate([obs, next_obs]), np.concatenate([actions, nxt]))
-        return r_hat[:n], q_hat[n:]
+        r_hat, q_hat, known = self._known(np.concatenate([obs, next_obs]), np.concatenate([actions, nxt]))
+        halt = -self.config.stage2_halt
+        q_next = np.where(known[n:], q_hat[n:], halt)
+        return np.where(known[:n], r_hat[:n], halt), np.where(known[:n], q_next, 0.0)
+
+    def _known(self, obs, actions):
+        """(r_hat, Q_hat, known) of a batch of pairs. MOReL's pessimistic MDP (Kidambi et al.,
+        2020) with ``stage2_halt`` = kappa > 0: a pair beyond D*'s support
+        (``ValueApproximator.support_radius``) halts, paying -kappa into an absorbing state, so
+        its value is -kappa in place of the balls' extrapolation; kappa = 0 (the paper) knows all."""
+        if self.config.stage2_halt == 0.0:
+            r_hat, q_hat = self.label(obs, actions)
+            return r_hat, q_hat, np.ones(len(r_hat), dtype=bool)
+        return self.approximator.predict(obs, self.vae_actions(actions), return_known=True)
 
     def relabel_replay(self, chunk=8192):
         """value_timing="collect": after a rebuild, label all of D again with the new balls."""
@@ -472,9 +485,13 @@ class Trainer:
         V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3."""
         obs, nxt = rollout["obs"], rollout["next_obs"]
         n, actor = len(obs), self.agent.target_actions
-        r_hat, v_hat = self.label(np.concatenate([obs, obs, nxt]),
-                                  np.concatenate([rollout["actions"], actor(obs), actor(nxt)]))
-        return r_hat[:n].astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
+        r_hat, v_hat, known = self._known(np.concatenate([obs, obs, nxt]),
+                                          np.concatenate([rollout["actions"], actor(obs), actor(nxt)]))
+        halt = -self.config.stage2_halt
+        v_hat = np.where(known, v_hat, halt)
+        halted = ~known[:n]                      # the trace ends at a halt, as at a terminal state
+        rollout["terminated"][halted] = rollout["episode_end"][halted] = 1.0
+        return np.where(halted, halt, r_hat[:n]).astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
 
     # -- checkpoints ----------------------------------------------------------------------
     def state(self):
@@ -571,7 +588,7 @@ class Trainer:
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
-FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator"}   # set when stage 2 starts: changeable only before then
+FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator", "stage2_halt"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

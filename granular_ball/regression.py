@@ -112,7 +112,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self._y = np.asarray(y, dtype=np.float64)
         return self
 
-    def predict(self, X, check_input=True):
+    def predict(self, X, check_input=True, return_distance=False):
         """Eq. 15: the weighted mean of the targets of each query's k neighbours.
 
         Parameters
@@ -121,10 +121,15 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         check_input : bool, default=True
             False skips the validation of ``X`` (as in scikit-learn's trees), for a caller in a
             hot loop that already holds a C-contiguous float64 array of the fitted width.
+        return_distance : bool, default=False
+            Also return each query's mean distance to those k neighbours: how far the query
+            lies from the training rows its prediction comes from.
 
         Returns
         -------
         y : ndarray of shape (n_queries,) or (n_queries, n_outputs)
+        distance : ndarray of shape (n_queries,)
+            Only when ``return_distance`` is True, in ``X``'s units.
         """
         if check_input:
             check_is_fitted(self)
@@ -135,5 +140,9 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         dist, idx = self.clusterer_._scoped_kneighbors(X, k, self.scope)
         weights = similarity_weights(dist)
         if self._y.ndim == 1:
-            return np.einsum("qk,qk->q", weights, self._y[idx])
-        return np.einsum("qk,qko->qo", weights, self._y[idx])
+            y = np.einsum("qk,qk->q", weights, self._y[idx])
+        else:
+            y = np.einsum("qk,qko->qo", weights, self._y[idx])
+        if return_distance:
+            return y, np.ldexp(dist.mean(axis=1), -self.clusterer_.scale_exponent_)
+        return y

@@ -101,6 +101,18 @@ def test_degenerate_data(X, mode):
     assert np.isfinite(reg.predict(X[:5])).all()
 
 
+@pytest.mark.parametrize("scope", ["ball", "global"])
+def test_regressor_distance_is_the_mean_distance_of_its_neighbours(scope):
+    rng = np.random.default_rng(6)
+    X, Q = rng.normal(size=(400, 3)) * 1e160, rng.normal(size=(50, 3)) * 1e160   # rescaled rows
+    reg = GranularBallRegressor(n_neighbors=4, scope=scope).fit(X, X[:, 0])
+    y, distance = reg.predict(Q, return_distance=True)
+    dist, _ = reg.clusterer_.kneighbors(Q, n_neighbors=4, scope=scope)
+    np.testing.assert_array_equal(y, reg.predict(Q))
+    np.testing.assert_allclose(distance, dist.mean(axis=1), rtol=1e-12)
+    assert reg.clusterer_.scale_exponent_ != 0
+
+
 def test_float32_stays_float32_without_a_float64_copy():
     X = np.random.default_rng(5).normal(size=(500, 4)).astype(np.float32)
     gbc = GranularBallClustering().fit(X)

@@ -150,3 +150,40 @@ def test_unfitted_and_unknown_segmenter_are_named(encoder):
         ValueApproximator(encoder, segmenter="spectral")
     with pytest.raises(RuntimeError, match="not been fitted"):
         ValueApproximator(encoder).predict(*small_dstar(3, 0)[:2])
+
+
+@pytest.mark.parametrize("scope", ["ball", "global"])
+def test_support_radius_and_known_pairs_equal_brute_force(encoder, scope):
+    """D*'s support: each sample's mean distance to its k nearest others (self left out), its
+    99th percentile the edge; a query is known when its Eq. 15 neighbours are no farther."""
+    obs, actions, rewards, values = small_dstar(300, 8)
+    q_obs, q_actions, _, _ = small_dstar(80, 9)
+    q_obs[:20] *= 50.0                                   # far outside D*
+    k = 4
+    approx = ValueApproximator(encoder, n_neighbors=k, scope=scope).fit(obs, actions, rewards, values)
+    Z, Zq = encoder.encode(obs, actions), encoder.encode(q_obs, q_actions)
+    balls = approx.regressor.clusterer_.balls_
+    ball_of_row = np.repeat(np.arange(balls.n_balls), balls.sizes)[np.argsort(balls.order)]
+    cluster_of_row = balls.ball_labels[ball_of_row]
+    own = reference.assign(Z, balls.centers, balls.radii)
+    dist, _ = reference.kneighbors(Z, Z, ball_of_row, cluster_of_row, own, balls.ball_labels[own],
+                                   k + 1, scope)
+    others = np.where(dist[:, :1] == 0.0, dist[:, 1:], dist[:, :k]).mean(axis=1)
+    np.testing.assert_allclose(approx.support_radius, np.quantile(others, 0.99), rtol=1e-10)
+    r_hat, q_hat, known = approx.predict(q_obs, q_actions, return_known=True)
+    qball = reference.assign(Zq, balls.centers, balls.radii)
+    qdist, _ = reference.kneighbors(Zq, Z, ball_of_row, cluster_of_row, qball,
+                                    balls.ball_labels[qball], k, scope)
+    np.testing.assert_array_equal(known, qdist.mean(axis=1) <= approx.support_radius)
+    assert not known[:20].any() and known[20:].mean() > 0.8
+    np.testing.assert_array_equal(np.c_[r_hat, q_hat], np.c_[approx.predict(q_obs, q_actions)])
+    radius = approx.support_radius
+    approx.fit(obs[:150], actions[:150], rewards[:150], values[:150])    # a new fit, a new edge
+    assert approx.support_radius != radius
+
+
+def test_support_needs_the_balls(encoder):
+    obs, actions, rewards, values = small_dstar(100, 10)
+    approx = ValueApproximator(encoder, segmenter="kmeans", n_neighbors=3).fit(obs, actions, rewards, values)
+    with pytest.raises(ValueError, match="measured with the balls"):
+        approx.predict(obs, actions, return_known=True)

@@ -79,6 +79,8 @@ def test_the_remaining_settings_are_checked():
         Config(simple_env="")
     with pytest.raises(ConfigError, match="buffer_size=64: must hold at least one minibatch"):
         Config(buffer_size=64, batch_size=128)
+    with pytest.raises(ConfigError, match="stage2_halt=1.0: must be 0 with segmenter='kmeans'"):
+        Config(segmenter="kmeans", stage2_halt=1.0)
     with pytest.raises(ConfigError, match="segmenter_params.*apply only to segmenter kmeans or dbscan"):
         Config(segmenter_params={"n_clusters": 10})
     assert Config(segmenter="kmeans", segmenter_params={"n_clusters": 10}).segmenter_params == {"n_clusters": 10}

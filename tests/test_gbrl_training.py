@@ -61,7 +61,8 @@ def finetune_from(checkpoint, **overrides):
 
 
 @pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True},
-                                    {"stage2_guard": 2}, {"stage2_guard": 2, "guard_estimator": "pair"}])
+                                    {"stage2_guard": 2}, {"stage2_guard": 2, "guard_estimator": "pair"},
+                                    {"stage2_halt": 1.0}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -300,6 +301,44 @@ def test_the_anchor_weight_is_fixed_once_stage2_has_started(stage1, tmp_path):
     assert resumed.agent.anchor_weight == 0.4
     with pytest.raises(ValueError, match="made with stage2_anchor=0.4"):
         Trainer.load(tmp_path / "mid.pt", overrides={"stage2_anchor": 1.0})
+
+
+def test_halted_pairs_take_minus_kappa_into_an_absorbing_state(stage1):
+    """stage2_halt: a transition whose (s, a) lies outside D*'s support gets reward -kappa and no
+    next value; one whose next pair does gets -kappa as that value; the rest are Eq. 3's."""
+    trainer = Trainer.load(stage1, overrides={"stage2_halt": 2.0})
+    data = trainer.dstar.arrays()
+    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    obs[:10] += 100.0                                    # (s, a) far from D*
+    nxt[10:20] += 100.0                                  # (s', pi'(s')) far from D*
+    targets = trainer.agent.target_actions(nxt).reshape(40, -1)
+    r_all, q_all, known = trainer.approximator.predict(
+        np.concatenate([obs, nxt]), trainer.vae_actions(np.concatenate([actions, targets])),
+        return_known=True)
+    assert not known[:10].any() and not known[50:60].any() and known[60:].mean() > 0.5
+    r, q_next = trainer.label_transitions(obs, actions, nxt)
+    now, later = known[:40], known[40:]
+    np.testing.assert_array_equal(r, np.where(now, r_all[:40], -2.0))
+    np.testing.assert_array_equal(q_next, np.where(now, np.where(later, q_all[40:], -2.0), 0.0))
+    plain = Trainer.load(stage1)
+    r0, q0 = plain.label_transitions(obs[now], actions[now], nxt[now])
+    np.testing.assert_array_equal(r[now], r0)
+    np.testing.assert_array_equal(q_next[now & later], q0[later[now]])
+
+
+def test_a_halted_rollout_step_ends_the_trace(stage1):
+    trainer = Trainer.load(stage1, overrides={"stage2_halt": 1.0})
+    if not trainer.agent.on_policy:
+        pytest.skip("the rollout labels are PPO's")
+    data = trainer.dstar.arrays()
+    rollout = {"obs": data["obs"][:30].copy(), "actions": data["actions"][:30].copy(),
+               "next_obs": data["next_obs"][:30].copy(),
+               "terminated": np.zeros(30, np.float32), "episode_end": np.zeros(30, np.float32)}
+    rollout["obs"][:5] += 100.0
+    rewards, (v_now, v_next) = trainer.label_rollout(rollout)
+    assert (rewards[:5] == -1.0).all() and (v_now[:5] == -1.0).all()
+    assert (rollout["terminated"][:5] == 1).all() and (rollout["episode_end"][:5] == 1).all()
+    assert rollout["terminated"][5:].sum() < 25
 
 
 def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, monkeypatch):
