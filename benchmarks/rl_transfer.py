@@ -84,9 +84,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
 
 from gbrl_adapter import Config, Trainer, evaluate
-from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, policy_change,
-                                      policy_lookup, saturated_on_stage1_states, stage1_states,
-                                      unseen_actions)
+from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, halted_share,
+                                      policy_change, policy_lookup, saturated_on_stage1_states,
+                                      stage1_states, unseen_actions)
 from gbrl_adapter.plots import _pyplot
 from gbrl_adapter.scenarios import resolve
 from gbrl_adapter.training import CHECKPOINT
@@ -327,6 +327,8 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
             trainer.finetune()
             result.update(clock.read())
             result["policy_change"] = policy_change(trainer, before)
+            if trainer.config.stage2_halt > 0:
+                result["halted"] = halted_share(trainer)
             if trainer.guard is not None:
                 result["guard"] = {"history": trainer.guard.history, "steps": trainer.guard.steps}
             result["curve"] = _curve(run_dir, trainer.complex_id)

@@ -164,6 +164,18 @@ def policy_change(trainer, before):
     return float(np.mean(after != before) if trainer.discrete else np.abs(after - before).mean())
 
 
+def halted_share(trainer):
+    """The share of stage 2's samples in D* whose (s, a) lies outside D*'s support by the
+    final balls (``ValueApproximator.support_radius``): the pairs ``stage2_halt`` halts."""
+    data = trainer.dstar.arrays()
+    later = slice(trainer.stage1_size, trainer.dstar.size)
+    if trainer.dstar.size == trainer.stage1_size:
+        return 0.0
+    *_, known = trainer.approximator.predict(data["obs"][later], trainer.vae_actions(data["actions"][later]),
+                                             return_known=True)
+    return float(1.0 - known.mean())
+
+
 def stage1_states(trainer):
     return trainer.dstar.arrays()["obs"][:trainer.stage1_size]
 

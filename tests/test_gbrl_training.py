@@ -326,6 +326,17 @@ def test_halted_pairs_take_minus_kappa_into_an_absorbing_state(stage1):
     np.testing.assert_array_equal(q_next[now & later], q0[later[now]])
 
 
+def test_the_halted_share_counts_stage2s_samples_outside_the_support(stage1):
+    from gbrl_adapter.diagnostics import halted_share
+
+    trainer = Trainer.load(stage1, overrides={"finetune_steps": 100, "stage2_halt": 1.0})
+    assert halted_share(trainer) == 0.0                  # no stage 2 sample yet
+    trainer.finetune()
+    data = trainer.dstar.arrays()
+    data["obs"][trainer.stage1_size:trainer.stage1_size + 25] += 100.0
+    assert 0.25 <= halted_share(trainer) <= 1.0
+
+
 def test_a_halted_rollout_step_ends_the_trace(stage1):
     trainer = Trainer.load(stage1, overrides={"stage2_halt": 1.0})
     if not trainer.agent.on_policy:
