@@ -7,7 +7,8 @@ dimensions nearly every ball overlaps its neighbours and the clusters chain into
 ball's core distance is its radius u when its mass reaches ``min_samples``, else the distance to
 the nearest ball centre at which its neighbours' masses reach ``min_samples``. The balls' graph
 links each ball to its k nearest ball centres with the mutual-reachability weight
-max(|c_i - c_j|, core_i, core_j); its minimum spanning forest is the single-linkage hierarchy,
+max(|c_i - c_j|, core_i, core_j), its parts joined (``balls.connected_graph``); its minimum
+spanning tree is the single-linkage hierarchy,
 condensed with ``min_cluster_size`` of mass, and the clusters of largest stability
 sum_b mass_b (lambda_b - lambda_birth), lambda = 1 / distance, are kept. Balls left outside every
 cluster (noise) join the cluster that the spanning forest reaches first from them.

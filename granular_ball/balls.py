@@ -472,6 +472,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build
     release_free_memory()
+    start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight)
     scale = max(float(weight.max()), float(balls.radii.max()))
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
@@ -489,6 +490,72 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
         labels = _nearest_cluster(balls.centers, labels, int(n_clusters))
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
+
+
+def connected_graph(centers, core, start, edge_hi, weight):
+    """The balls' graph (``_density.graph_edges``' arrays) joined into one component.
+
+    A graph of each ball's k nearest centres can fall apart where HDBSCAN's spanning tree, over
+    all pairs, is whole; the forest's trees would then each be born at lambda = 0, so a tree
+    of several clusters outweighs its parts in the excess of mass and is kept whole. Borůvka's
+    rounds join the parts: every part but the largest gets the edge from its nearest pair of
+    centres to another part (exact, by cKDTree queries of growing k), weighing the
+    mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part is left. A
+    connected graph is returned as it came."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    m = centers.shape[0]
+    lo = np.repeat(np.arange(m, dtype=np.int64), np.diff(start))
+    hi = edge_hi.astype(np.int64)
+
+    def parts(a, b):
+        return connected_components(coo_matrix((np.ones(a.shape[0]), (a, b)), shape=(m, m)),
+                                    directed=False)
+
+    n_parts, part = parts(lo, hi)
+    if n_parts == 1:
+        return start, edge_hi, weight
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(centers)
+    new = {}                                         # (lo, hi): weight
+    while n_parts > 1:
+        largest = np.argmax(np.bincount(part))
+        best_d = np.full(n_parts, np.inf)
+        best_pair = np.full((n_parts, 2), -1, dtype=np.int64)
+        open_rows = np.flatnonzero(part != largest)
+        k = 1
+        while open_rows.size:
+            k = min(2 * k + 8, m)
+            d, j = tree.query(centers[open_rows], k)
+            outside = part[j] != part[open_rows, None]
+            first = np.argmax(outside, axis=1)
+            found = outside[np.arange(open_rows.size), first]
+            rows, hit = open_rows[found], j[found, first[found]]
+            dist = d[found, first[found]]
+            for r, h, dd in zip(rows, hit, dist):    # ties: the smaller pair (ball ids)
+                p = part[r]
+                pair = (min(r, h), max(r, h))
+                if dd < best_d[p] or (dd == best_d[p] and pair < tuple(best_pair[p])):
+                    best_d[p], best_pair[p] = dd, pair
+            # a row whose k-th centre is nearer than its part's best pair may still beat it
+            left_open = ~found & (d[:, -1] <= best_d[part[open_rows]])
+            open_rows = open_rows[left_open] if k < m else open_rows[:0]
+        for p in range(n_parts):
+            if p != largest:             # two parts may name one pair: it is added once
+                a, b = (int(v) for v in best_pair[p])
+                new[a, b] = max(float(best_d[p]), float(core[a]), float(core[b]))
+        pairs = np.array(list(new), dtype=np.int64).reshape(-1, 2)
+        n_parts, part = parts(np.concatenate([lo, pairs[:, 0]]), np.concatenate([hi, pairs[:, 1]]))
+    # each new pair joins two parts, so it is no edge of the k-nearest graph
+    lo = np.concatenate([lo, pairs[:, 0]])
+    hi = np.concatenate([hi, pairs[:, 1]])
+    weight = np.concatenate([weight, np.array(list(new.values()))])
+    by_pair = np.lexsort((hi, lo))
+    start = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(np.bincount(lo, minlength=m), out=start[1:])
+    return start, hi[by_pair].astype(edge_hi.dtype), weight[by_pair]
 
 
 def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):

@@ -142,6 +142,45 @@ def nearest_centres(centers, k):
     return dist, nbrs
 
 
+def parts_of(m, edges):
+    """Each ball's part of the graph, parts numbered by their smallest ball."""
+    up = list(range(m))
+
+    def top(i):
+        while up[i] != i:
+            i = up[i]
+        return i
+
+    for a, b in edges:
+        ra, rb = top(a), top(b)
+        up[max(ra, rb)] = min(ra, rb)       # a part's root is its smallest ball
+    roots = [top(i) for i in range(m)]
+    ids = {r: n for n, r in enumerate(sorted(set(roots)))}
+    return [ids[r] for r in roots]
+
+
+def bridges(dist, core, edges):
+    """The edges that join the graph's parts (balls.connected_graph): in rounds, every part
+    but the largest (most balls; ties: the lowest number) takes the nearest pair of centres from
+    it to another part (ties: the smaller pair), weighing max(d, core_i, core_j)."""
+    m = dist.shape[0]
+    added = {}
+    while True:
+        part = parts_of(m, edges + list(added))
+        n_parts = max(part) + 1
+        if n_parts == 1:
+            return added
+        sizes = [part.count(p) for p in range(n_parts)]
+        largest = sizes.index(max(sizes))
+        for p in range(n_parts):
+            if p == largest:
+                continue
+            pairs = [(dist[i, j], (min(i, j), max(i, j))) for i in range(m) if part[i] == p
+                     for j in range(m) if part[j] != p]
+            d, (a, b) = min(pairs)
+            added[a, b] = max(d, core[a], core[b])
+
+
 def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k, listed=None):
     """The density merge (granular_ball/_density.py) from its definitions: core distances, the
     mutual-reachability graph of each ball's k nearest centres, Kruskal's forest, HDBSCAN's
@@ -167,6 +206,7 @@ def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k, liste
     for i in range(m):
         for j in nbrs[i]:
             weight[min(i, j), max(i, j)] = max(dist[i, j], core[i], core[j])
+    weight.update(bridges(dist, core, list(weight)))
     edges = sorted(weight, key=lambda e: (weight[e], e))
     scale = max(max(weight.values()), radii.max())
     if scale == 0:

@@ -158,9 +158,44 @@ def test_estimator_passes_its_graph_settings_to_the_density_merge(graph_neighbor
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=graph_neighbors,
                                  listed=listed)
     assert same_partition(balls.ball_labels, expected)
-    if graph_neighbors == 1:     # 131 clusters here, where the default graph finds 4
+    if graph_neighbors == 1:     # a forest of 131 clusters here, had its parts not been joined
         default = GranularBallClustering(min_capacity=5, min_cluster_size=25).fit(X)
-        assert gbc.n_clusters_ > 10 * default.n_clusters_
+        assert gbc.n_clusters_ == default.n_clusters_ == 4
+
+
+@pytest.mark.parametrize("k,seed", [(1, 0), (1, 1), (2, 2), (3, 3)])
+def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
+    """balls.connected_graph against reference.bridges: Borůvka's rounds over the parts of a
+    k-nearest graph, each part but the largest joined by its nearest pair of centres."""
+    rng = np.random.default_rng(seed)
+    centers = np.concatenate([rng.normal(size=(60, 2)), rng.normal(size=(25, 2)) + 40,
+                              rng.normal(size=(5, 2)) - 30])
+    core = rng.uniform(0, 0.5, size=len(centers))
+    dist, idx = ref.nearest_centres(centers, k)
+    listed = np.array([[i] + nbrs for i, nbrs in enumerate(idx)], dtype=np.int32)
+    true_dist = np.take_along_axis(dist, listed.astype(np.int64), axis=1)
+    start, hi, weight = _density.graph_edges(listed, true_dist, core)
+    lo = np.repeat(np.arange(len(centers)), np.diff(start))
+    start2, hi2, weight2 = balls_module.connected_graph(centers, core, start, hi, weight)
+    lo2 = np.repeat(np.arange(len(centers)), np.diff(start2))
+    got = {(int(a), int(b)): w for a, b, w in zip(lo2, hi2, weight2)}
+    base = {(int(a), int(b)): w for a, b, w in zip(lo, hi, weight)}
+    expected = ref.bridges(ref.nearest_centres(centers, 1)[0], core, list(base))
+    assert set(got) == set(base) | set(expected) and len(got) == len(base) + len(expected)
+    for pair, w in expected.items():
+        assert got[pair] == pytest.approx(w, rel=1e-12)
+    assert max(ref.parts_of(len(centers), list(got))) == 0 and len(expected) >= 2
+    assert hi2.dtype == hi.dtype and np.all(np.diff(lo2) >= 0)
+    for a in range(len(centers)):                       # each group ordered by hi
+        assert np.all(np.diff(hi2[start2[a]:start2[a + 1]]) > 0)
+
+
+def test_a_connected_graph_is_returned_as_it_came():
+    balls = GranularBallClustering(min_capacity=5).fit(random_data("normal", 1500, 3, seed=8)).balls_
+    dist, idx = nearest_centres(balls, 8)
+    core = _density.core_distances(idx, dist, balls.masses, balls.radii, 5)
+    graph = _density.graph_edges(idx, dist, core)
+    assert all(a is b for a, b in zip(balls_module.connected_graph(balls.centers, core, *graph), graph))
 
 
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
