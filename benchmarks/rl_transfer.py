@@ -471,7 +471,7 @@ def report(results, figures, section="rl_transfer"):
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
         lines += (_diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
-                  + _guard_lines(rows) + [""])
+                  + _guard_lines(rows) + _halt_lines(rows) + [""])
         _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
     return "\n".join(lines)
@@ -499,7 +499,7 @@ def _targets(rows, measure):
     if n == 0:
         return None
     others = {}
-    for name in (*ABLATIONS, *VAE_ROWS, "gbrl-paper"):
+    for name in (*ABLATIONS, *VAE_ROWS, "gbrl-paper", "gbrl-halt"):
         if name in success:
             (g2, other), n2 = paired("gbrl", name)
             if n2:
@@ -532,18 +532,27 @@ def _target_lines(rows, measure, what):
 MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success))
 
 
+def _variant(t, name):
+    """A variant row's mean success over the seeds it shares with GBRL (``_targets``' others)."""
+    if name not in t["others"]:
+        return "n/a"
+    diff, n = t["others"][name]
+    return f"{t['means'][1] - diff:.2f}" + ("" if n == t["seeds"] else f" ({n} seeds)")
+
+
 def _headline_lines(by_pair):
     """The positive controls' checks, then the issue's three targets, one line per pair, budget
     and measure of success, each pair marked with or without headroom."""
     out = ["### headline: the positive controls (one scenario in both stages)", "",
-           ("| pair_budget | seeds | stage 1 | GBRL | GBRL, the paper's stage 2 | with reward | "
-            "with reward - stage 1 (headroom > spread) | GBRL - stage 1 (target >= 0) | GBRL / stage 1 | "
-            "GBRL / with reward |"),
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           ("| pair_budget | seeds | stage 1 | GBRL | GBRL, the paper's stage 2 | GBRL, stage2_halt=1 | "
+            "with reward | with reward - stage 1 (headroom > spread) | GBRL - stage 1 (target >= 0) | "
+            "GBRL / stage 1 | GBRL / with reward |"),
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     tests = ["", "### headline: the targets, per pair and budget", "",
              ("| pair_budget | success | seeds | headroom | zero-shot | GBRL | with reward | GBRL / with reward "
               f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, "
-              "K-means, DBSCAN (target > 0) | targets met |"), "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+              "K-means, DBSCAN (target > 0) | targets met | GBRL, stage2_halt=1 |"),
+             "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for tag, rows in by_pair.items():
         for what, measure in MEASURES:
             t = _targets(rows, measure)
@@ -554,9 +563,8 @@ def _headline_lines(by_pair):
             if tag.split("_")[0] in CONTROLS:
                 if what == "final":      # a short stage 1 has too few evaluations for the other
                     z, g, w = t["means"]
-                    paper = (f"{g - t['others']['gbrl-paper'][0]:.2f}" if "gbrl-paper" in t["others"]
-                             else "n/a")
-                    out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {w:.2f} | {headroom} | "
+                    paper, halt = (_variant(t, name) for name in ("gbrl-paper", "gbrl-halt"))
+                    out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {halt} | {w:.2f} | {headroom} | "
                                f"{t['gain']:+.2f} | {g / z if z > 0 else float('nan'):.2f} | {t['ratio']:.2f} |")
                 continue
             met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
@@ -568,14 +576,15 @@ def _headline_lines(by_pair):
                 ablations = "n/a"
             tests.append(f"| {tag} | {what} | {t['seeds']} | {'yes' if has_headroom(t) else 'no'}: {headroom} | "
                          f"{means} | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | "
-                         f"{ablations} | {sum(met)} of {len(met)} |")
+                         f"{ablations} | {sum(met)} of {len(met)} | {_variant(t, 'gbrl-halt')} |")
     tests.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
                  f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
                  f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
                  "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
-                 "larger sd of GBRL and zero-shot; the ablations over the seeds each shares with GBRL\n")
+                 "larger sd of GBRL and zero-shot; the ablations and stage2_halt=1 over the seeds each shares "
+                 "with GBRL\n")
     out.append(f"\nsuccess of the final {EPISODES} greedy episodes, means over the seeds the rows share "
-               "(the paper's stage 2 over those it shares with GBRL)")
+               "(the paper's stage 2 and stage2_halt=1 over those they share with GBRL)")
     return (out if len(out) > 5 else []) + tests
 
 
@@ -640,6 +649,15 @@ def _unseen_lines(rows):
                  f"R^2 of Q_hat against the critic's Q {_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} "
                  f"(on the exploring policy's own pairs: {_ms([x.get('q_hat_r2_critic', np.nan) for x in p])}), "
                  f"bias {_ms([x.get('q_hat_bias_critic', np.nan) for x in d])}")]
+
+
+def _halt_lines(rows):
+    """The share of stage 2's samples that ``stage2_halt`` found outside D*'s support."""
+    shares = [r["halted"] for name in ROWS for r in rows.get(name, []) if "halted" in r]
+    if not shares:
+        return []
+    return [f"\nstage2_halt (gbrl-halt), {len(shares)} seeds: {_ms(shares)} of stage 2's samples lie "
+            "outside D*'s support by the final balls (by construction about 1% of D*'s own)"]
 
 
 def _guard_lines(rows):
