@@ -105,6 +105,9 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # ends and goals behind walls; DoorKey's stage 1 learns from the paper's shaped R1
     "gridmaze-detour-td3": ({"scenario": "gridmaze-detour", "algo": "td3"}, (20_000, 20_000)),
     "doorkey-r1-ppo": ({"scenario": "doorkey-r1", "algo": "ppo"}, (100_000, 100_000)),
+    # PPO, whose reward-free stage 2 kept and improved its control (stage2_halt): 20 rollouts
+    # of 1024 steps in Detour, 40 in Large (PPO solves GridMaze-Small in about 4)
+    "gridmaze-detour-ppo": ({"scenario": "gridmaze-detour", "algo": "ppo"}, (20_480, 40_960)),
     # positive controls: one scenario in both stages, so that GBRL's balls come from the very
     # scenario they label. "control": stage 1 stopped while the reward still improves the
     # policy quickly (TD3 learns from step 1000 and solves GridMaze-Small by about 2000);
