@@ -146,6 +146,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
                         {"stage2_guard": 10, "guard_estimator": "pair"}),
     "gbrl-halt": ("variant: stage2_halt=1 (a pair outside D*'s support halts, reward -1)",
                   {"stage2_halt": 1.0}),
+    "knn-halt": ("ablation: plain kNN, no balls, with stage2_halt=1",
+                 {"scope": "global", "stage2_halt": 1.0}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
