@@ -472,13 +472,17 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build
     release_free_memory()
-    start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight)
-    scale = max(float(weight.max()), float(balls.radii.max()))
-    if scale == 0.0:
-        return np.zeros(m, dtype=np.int64)
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         start, edge_hi, weight, by_weight, balls.masses)
+    if ea.shape[0] < m - 1:        # a forest: the graph's parts joined, and the hierarchy again
+        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, (ea, eb))
+        by_weight = np.argsort(weight, kind="stable")
+        ea, eb, left, right, height, mass = _density.spanning_hierarchy(
+            start, edge_hi, weight, by_weight, balls.masses)
+    scale = max(float(weight.max()), float(balls.radii.max()))
+    if scale == 0.0:
+        return np.zeros(m, dtype=np.int64)
     del start, edge_hi, weight, by_weight
     if n_clusters is None:
         labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
@@ -492,7 +496,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-def connected_graph(centers, core, start, edge_hi, weight):
+def connected_graph(centers, core, start, edge_hi, weight, forest):
     """The balls' graph (``_density.graph_edges``' arrays) joined into one component.
 
     A graph of each ball's k nearest centres can fall apart where HDBSCAN's spanning tree, over
@@ -500,20 +504,20 @@ def connected_graph(centers, core, start, edge_hi, weight):
     of several clusters outweighs its parts in the excess of mass and is kept whole. Borůvka's
     rounds join the parts: every part but the largest gets the edge from its nearest pair of
     centres to another part (exact, by cKDTree queries of growing k), weighing the
-    mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part is left. A
-    connected graph is returned as it came."""
+    mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part is left.
+    ``forest`` (a, b) holds edges with the graph's parts (its spanning forest, or the graph
+    itself). A connected graph is returned as it came."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     m = centers.shape[0]
-    lo = np.repeat(np.arange(m, dtype=np.int64), np.diff(start))
-    hi = edge_hi.astype(np.int64)
 
     def parts(a, b):
         return connected_components(coo_matrix((np.ones(a.shape[0]), (a, b)), shape=(m, m)),
                                     directed=False)
 
-    n_parts, part = parts(lo, hi)
+    forest_a, forest_b = (np.asarray(v, dtype=np.int64) for v in forest)
+    n_parts, part = parts(forest_a, forest_b)
     if n_parts == 1:
         return start, edge_hi, weight
     from scipy.spatial import cKDTree
@@ -547,10 +551,11 @@ def connected_graph(centers, core, start, edge_hi, weight):
                 a, b = (int(v) for v in best_pair[p])
                 new[a, b] = max(float(best_d[p]), float(core[a]), float(core[b]))
         pairs = np.array(list(new), dtype=np.int64).reshape(-1, 2)
-        n_parts, part = parts(np.concatenate([lo, pairs[:, 0]]), np.concatenate([hi, pairs[:, 1]]))
+        n_parts, part = parts(np.concatenate([forest_a, pairs[:, 0]]),
+                              np.concatenate([forest_b, pairs[:, 1]]))
     # each new pair joins two parts, so it is no edge of the k-nearest graph
-    lo = np.concatenate([lo, pairs[:, 0]])
-    hi = np.concatenate([hi, pairs[:, 1]])
+    lo = np.concatenate([np.repeat(np.arange(m, dtype=np.int64), np.diff(start)), pairs[:, 0]])
+    hi = np.concatenate([edge_hi.astype(np.int64), pairs[:, 1]])
     weight = np.concatenate([weight, np.array(list(new.values()))])
     by_pair = np.lexsort((hi, lo))
     start = np.zeros(m + 1, dtype=np.int64)
