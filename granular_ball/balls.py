@@ -11,6 +11,7 @@ from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
 RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
+NEAR_QUERY = 16       # centres each row asks for in ``connected_graph``'s first search
 BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
@@ -503,8 +504,10 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
     all pairs, is whole; the forest's trees would then each be born at lambda = 0, so a tree
     of several clusters outweighs its parts in the excess of mass and is kept whole. Borůvka's
     rounds join the parts: every part but the largest gets the edge from its nearest pair of
-    centres to another part (exact, by cKDTree queries of growing k), weighing the
-    mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part is left.
+    centres to another part (exact: each row's ``NEAR_QUERY`` nearest centres, or where they
+    cannot settle it, the part against a cKDTree of the others; among equal distances, the pair
+    cKDTree lists first), weighing the mutual-reachability distance max(|c_i - c_j|, core_i,
+    core_j), until one part is left.
     ``forest`` (a, b) holds edges with the graph's parts (its spanning forest, or the graph
     itself). A connected graph is returned as it came."""
     from scipy.sparse import coo_matrix
@@ -528,24 +531,25 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
         largest = np.argmax(np.bincount(part))
         best_d = np.full(n_parts, np.inf)
         best_pair = np.full((n_parts, 2), -1, dtype=np.int64)
-        open_rows = np.flatnonzero(part != largest)
-        k = 1
-        while open_rows.size:
-            k = min(2 * k + 8, m)
-            d, j = tree.query(centers[open_rows], k)
-            outside = part[j] != part[open_rows, None]
-            first = np.argmax(outside, axis=1)
-            found = outside[np.arange(open_rows.size), first]
-            rows, hit = open_rows[found], j[found, first[found]]
-            dist = d[found, first[found]]
-            for r, h, dd in zip(rows, hit, dist):    # ties: the smaller pair (ball ids)
-                p = part[r]
-                pair = (min(r, h), max(r, h))
-                if dd < best_d[p] or (dd == best_d[p] and pair < tuple(best_pair[p])):
-                    best_d[p], best_pair[p] = dd, pair
-            # a row whose k-th centre is nearer than its part's best pair may still beat it
-            left_open = ~found & (d[:, -1] <= best_d[part[open_rows]])
-            open_rows = open_rows[left_open] if k < m else open_rows[:0]
+        rows = np.flatnonzero(part != largest)
+        k = min(NEAR_QUERY, m)
+        d, j = tree.query(centers[rows], k)
+        outside = part[j] != part[rows, None]
+        first = np.argmax(outside, axis=1)
+        found = outside[np.arange(rows.size), first]
+        for r, h, dd in zip(rows[found], j[found, first[found]], d[found, first[found]]):
+            p = part[r]
+            if dd < best_d[p]:
+                best_d[p], best_pair[p] = dd, (min(r, h), max(r, h))
+        # A part where some row found no other part among its k nearest, and those k lie within
+        # the part's best pair, is searched exactly: its rows against the other parts' centres.
+        unsure = np.unique(part[rows[~found & (d[:, -1] <= best_d[part[rows]])]])
+        for p in unsure:
+            inside, others = np.flatnonzero(part == p), np.flatnonzero(part != p)
+            dd, jj = cKDTree(centers[others]).query(centers[inside], 1)
+            r = int(np.argmin(dd))
+            a, b = int(inside[r]), int(others[jj[r]])
+            best_d[p], best_pair[p] = dd[r], (min(a, b), max(a, b))
         for p in range(n_parts):
             if p != largest:             # two parts may name one pair: it is added once
                 a, b = (int(v) for v in best_pair[p])
