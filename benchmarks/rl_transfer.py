@@ -657,12 +657,15 @@ def _unseen_lines(rows):
 
 
 def _halt_lines(rows):
-    """The share of stage 2's samples that ``stage2_halt`` found outside D*'s support."""
-    shares = [r["halted"] for name in ROWS for r in rows.get(name, []) if "halted" in r]
-    if not shares:
-        return []
-    return [f"\nstage2_halt (gbrl-halt), {len(shares)} seeds: {_ms(shares)} of stage 2's samples lie "
-            "outside D*'s support by the final balls (by construction about 1% of D*'s own)"]
+    """Per row with ``stage2_halt``, the share of its stage 2 samples outside D*'s support."""
+    out = []
+    for name in ROWS:
+        shares = [r["halted"] for r in rows.get(name, []) if "halted" in r]
+        if shares:
+            out.append(f"\nstage2_halt ({name}), {len(shares)} seeds: {_ms(shares)} of stage 2's (s, a) "
+                       "lie outside D*'s support by the final balls (by construction about 1% of "
+                       "D*'s own samples do)")
+    return out
 
 
 def _guard_lines(rows):

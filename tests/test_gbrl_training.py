@@ -68,6 +68,10 @@ def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
     poisoned = finetune_from(stage1, **stage2)
     assert_same(parameters(clean), parameters(poisoned))
+    if stage2.get("stage2_halt"):                        # the halt did label some of stage 2's pairs
+        from gbrl_adapter.diagnostics import halted_share
+
+        assert halted_share(clean) > 0
     probe = clean.dstar.arrays()
     np.testing.assert_array_equal(clean.label(probe["obs"][:50], probe["actions"][:50]),
                                   poisoned.label(probe["obs"][:50], probe["actions"][:50]))
@@ -346,10 +350,18 @@ def test_a_halted_rollout_step_ends_the_trace(stage1):
                "next_obs": data["next_obs"][:30].copy(),
                "terminated": np.zeros(30, np.float32), "episode_end": np.zeros(30, np.float32)}
     rollout["obs"][:5] += 100.0
+    actor = trainer.agent.target_actions
+    r_all, v_all, known = trainer.approximator.predict(
+        np.concatenate([rollout["obs"], rollout["obs"], rollout["next_obs"]]),
+        trainer.vae_actions(np.concatenate([rollout["actions"], actor(rollout["obs"]),
+                                            actor(rollout["next_obs"])])), return_known=True)
     rewards, (v_now, v_next) = trainer.label_rollout(rollout)
-    assert (rewards[:5] == -1.0).all() and (v_now[:5] == -1.0).all()
-    assert (rollout["terminated"][:5] == 1).all() and (rollout["episode_end"][:5] == 1).all()
-    assert rollout["terminated"][5:].sum() < 25
+    assert not known[:5].any() and known[5:30].mean() > 0.5
+    np.testing.assert_array_equal(rewards, np.where(known[:30], r_all[:30], -1.0).astype(np.float32))
+    np.testing.assert_array_equal(v_now, np.where(known[30:60], v_all[30:60], -1.0))
+    np.testing.assert_array_equal(v_next, np.where(known[60:], v_all[60:], -1.0))
+    np.testing.assert_array_equal(rollout["terminated"], (~known[:30]).astype(np.float32))
+    np.testing.assert_array_equal(rollout["episode_end"], (~known[:30]).astype(np.float32))
 
 
 def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, monkeypatch):
