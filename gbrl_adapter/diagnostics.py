@@ -171,8 +171,7 @@ def halted_share(trainer):
     later = slice(trainer.stage1_size, trainer.dstar.size)
     if trainer.dstar.size == trainer.stage1_size:
         return 0.0
-    *_, known = trainer.approximator.predict(data["obs"][later], trainer.vae_actions(data["actions"][later]),
-                                             return_known=True)
+    *_, known = trainer.label(data["obs"][later], data["actions"][later], return_known=True)
     return float(1.0 - known.mean())
 
 

@@ -182,11 +182,12 @@ class Trainer:
         self.log.write(stage=self.stage, step=self.step, event="vae", vae_loss=parts.get("total"))
         return parts
 
-    def label(self, obs, actions, approximator=None):
+    def label(self, obs, actions, approximator=None, return_known=False):
         """(r_hat, Q_hat) of a batch of pairs from the balls (Eq. 15): the current ones, or those
-        of ``approximator``."""
+        of ``approximator``; with ``return_known`` also whether each lies within D*'s support
+        (``ValueApproximator.predict``)."""
         approximator = self.approximator if approximator is None else approximator
-        return approximator.predict(obs, self.vae_actions(actions))
+        return approximator.predict(obs, self.vae_actions(actions), return_known=return_known)
 
     def approximator_copy(self, encoder_state=None, regressor=None):
         """A frozen approximator: the current VAE and balls, or the given ones (a checkpoint's;
@@ -413,7 +414,7 @@ class Trainer:
         if self.config.stage2_halt == 0.0:
             r_hat, q_hat = self.label(obs, actions)
             return r_hat, q_hat, np.ones(len(r_hat), dtype=bool)
-        return self.approximator.predict(obs, self.vae_actions(actions), return_known=True)
+        return self.label(obs, actions, return_known=True)
 
     def relabel_replay(self, chunk=8192):
         """value_timing="collect": after a rebuild, label all of D again with the new balls."""
@@ -482,7 +483,8 @@ class Trainer:
 
     def label_rollout(self, rollout):
         """PPO's stage 2 labels, in one look-up: r_hat(s_t, a_t) and the pair (V_hat(s_t),
-        V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3."""
+        V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3. A step
+        that ``stage2_halt`` halts is marked terminated and an episode end in ``rollout``."""
         obs, nxt = rollout["obs"], rollout["next_obs"]
         n, actor = len(obs), self.agent.target_actions
         r_hat, v_hat, known = self._known(np.concatenate([obs, obs, nxt]),
