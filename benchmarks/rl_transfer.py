@@ -108,6 +108,11 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # PPO, whose reward-free stage 2 kept and improved its control (stage2_halt): 20 rollouts
     # of 1024 steps in Detour, 40 in Large (PPO solves GridMaze-Small in about 4)
     "gridmaze-detour-ppo": ({"scenario": "gridmaze-detour", "algo": "ppo"}, (20_480, 40_960)),
+    # one layout in both stages, the complex scenario starting every episode in the S cell:
+    # each state it shows is one of the simple scenario's and is worth the same there (the
+    # premise by construction, as far as z keeps it); gridmaze-detour-ppo's budgets
+    "detour-start-ppo": ({"scenario": "detour-start", "algo": "ppo"}, (20_480, 40_960)),
+    "large-start-ppo": ({"scenario": "large-start", "algo": "ppo"}, (20_480, 40_960)),
     # positive controls: one scenario in both stages, so that GBRL's balls come from the very
     # scenario they label. "control": stage 1 stopped while the reward still improves the
     # policy quickly (TD3 learns from step 1000 and solves GridMaze-Small by about 2000);

@@ -131,7 +131,7 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     against the critic's Q on the same pairs: how much of the values the balls were built from
     the approximation keeps) on a probe of ``steps`` steps in ``env_id`` (default: the complex
     scenario), per scope when the segmentation is the balls, and for ``knn_over_observations``
-    ("obs_knn"); the critic's own Q too."""
+    ("obs_knn"); the critic's own Q too; with the balls, the probe's ``support_share``."""
     obs, actions, rewards, returns, exact = probe(trainer, steps, seed, env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
@@ -153,7 +153,17 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
         out[scope] = errors(y[:, 0], y[:, 1])
     out["obs_knn"] = errors(*knn_over_observations(trainer, obs))
     out["critic"] = _q_errors(returns, critic, exact, "q")
+    if approx.segmenter == "gb":
+        out["support_share"] = support_share(trainer, obs, actions)
     return out
+
+
+def support_share(trainer, obs, actions):
+    """The share of the pairs (s, a) that lie within D*'s support by the current balls
+    (``ValueApproximator.support_radius``, the edge ``stage2_halt`` uses): how much of what a
+    scenario shows the policy the balls know. At least 0.99 on D*'s own samples, by construction."""
+    *_, known = trainer.label(obs, actions, return_known=True)
+    return float(known.mean())
 
 
 def policy_change(trainer, before):
@@ -171,8 +181,7 @@ def halted_share(trainer):
     later = slice(trainer.stage1_size, trainer.dstar.size)
     if trainer.dstar.size == trainer.stage1_size:
         return 0.0
-    *_, known = trainer.label(data["obs"][later], data["actions"][later], return_known=True)
-    return float(1.0 - known.mean())
+    return 1.0 - support_share(trainer, data["obs"][later], data["actions"][later])
 
 
 def stage1_states(trainer):

@@ -8,6 +8,11 @@
               stage 1 learns values; stage 2 still sees no reward, the with-reward baseline R1.
 ``gridmaze-detour`` GridMaze-Detour-v0 -> GridMaze-Large-v0: a simple layout that holds the
               large one's dead ends and goals behind walls (GridMaze-Small holds neither).
+``detour-start``, ``large-start`` GridMaze-Detour-v0 -> GridMaze-Detour-S-v0 and
+              GridMaze-Large-v0 -> GridMaze-Large-S-v0: one layout, the complex scenario starting
+              every episode in the S cell (8 and 12 cells from the goal by the path, where the
+              free cells average 8.0 and 7.2), the simple one in any free cell: every state of
+              the complex scenario is one of the simple's, and is worth the same.
 Any two gymnasium ids with matching spaces work as well. Observations reach the agents as flat
 float32 vectors; ``HiddenReward`` keeps the complex scenario's reward away from stage 2.
 """
@@ -24,6 +29,8 @@ SCENARIOS = {
     "doorkey": ("MiniGrid-DoorKey-5x5-v0", "MiniGrid-DoorKey-8x8-v0"),
     "doorkey-r1": ("GBRL-DoorKey-5x5-R1-v0", "GBRL-DoorKey-8x8-R1-v0"),
     "gridmaze-detour": ("GridMaze-Detour-v0", "GridMaze-Large-v0"),
+    "detour-start": ("GridMaze-Detour-v0", "GridMaze-Detour-S-v0"),
+    "large-start": ("GridMaze-Large-v0", "GridMaze-Large-S-v0"),
 }
 R1_TASKS = {"GBRL-DoorKey-5x5-R1-v0": "MiniGrid-DoorKey-5x5-v0",
             "GBRL-DoorKey-8x8-R1-v0": "MiniGrid-DoorKey-8x8-v0"}
@@ -34,6 +41,8 @@ _PLUGINS = {"PointMaze": "gymnasium_robotics", "MiniGrid": "minigrid"}
 BUILT_IN = {  # id: (entry point, kwargs) of the environments this package defines
     **{name: ("gbrl_adapter.gridmaze:GridMaze", {"layout": layout}) for name, layout in
        (("GridMaze-Small-v0", "small"), ("GridMaze-Detour-v0", "detour"), ("GridMaze-Large-v0", "large"))},
+    **{name: ("gbrl_adapter.gridmaze:GridMaze", {"layout": layout, "random_start": False}) for name, layout
+       in (("GridMaze-Detour-S-v0", "detour"), ("GridMaze-Large-S-v0", "large"))},
     **{name: ("gbrl_adapter.scenarios:shaped_minigrid", {"task": task}) for name, task in R1_TASKS.items()},
 }
 

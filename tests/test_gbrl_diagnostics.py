@@ -7,7 +7,7 @@ pytest.importorskip("torch")
 from gbrl_adapter import Trainer
 from gbrl_adapter.diagnostics import (diagnose, episode_limit, exact_horizon, knn_over_observations,
                                       policy_change, probe, r2, saturated_on_stage1_states,
-                                      stage1_states, unseen_actions)
+                                      stage1_states, support_share, unseen_actions)
 from granular_ball.regression import similarity_weights
 
 from test_gbrl_training import tiny
@@ -59,8 +59,18 @@ def test_diagnose_scores_every_scope_the_reference_and_the_critic(trainer):
     for part in ("ball", "cluster", "global", "obs_knn"):
         assert set(out[part]) >= {"r_hat_r2", "r_hat_mae", "q_hat_r2", "q_hat_bias", "q_hat_r2_critic"}
         assert out[part]["r_hat_mae"] >= 0.0
+    assert 0.0 <= out["support_share"] <= 1.0
     unseen = unseen_actions(trainer, 11, steps=300)
     assert unseen["transitions"] > 0 and np.isfinite(unseen["r_hat_mae"])
+
+
+def test_the_support_share_knows_dstar_and_not_far_pairs(trainer):
+    """D*'s own samples lie within the support (the radius is the 99th percentile of their
+    leave-one-out distances, and each finds itself); pairs far from every observation do not."""
+    data, n = trainer.dstar.arrays(), trainer.stage1_size
+    obs, actions = data["obs"][:n], data["actions"][:n]
+    assert support_share(trainer, obs, actions) >= 0.99
+    assert support_share(trainer, obs + 50.0, actions) == 0.0
 
 
 def test_the_policy_measures_on_stage1_states(trainer):

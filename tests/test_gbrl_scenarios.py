@@ -8,9 +8,10 @@ from gbrl_adapter import Config, Trainer  # noqa: E402
 from gbrl_adapter.scenarios import SCENARIOS, HiddenReward, check_pair, make_env  # noqa: E402
 
 PLUGIN = {"gridmaze": "gymnasium", "gridmaze-detour": "gymnasium", "pointmaze": "gymnasium_robotics",
-          "doorkey": "minigrid", "doorkey-r1": "minigrid"}
+          "doorkey": "minigrid", "doorkey-r1": "minigrid", "detour-start": "gymnasium",
+          "large-start": "gymnasium"}
 ALGO = {"gridmaze": "td3", "gridmaze-detour": "td3", "pointmaze": "td3", "doorkey": "ppo",
-        "doorkey-r1": "ppo"}
+        "doorkey-r1": "ppo", "detour-start": "ppo", "large-start": "ppo"}
 
 
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
@@ -25,6 +26,18 @@ def test_pair_has_matching_flat_spaces_and_hides_the_complex_reward(scenario):
     complex_.action_space.seed(0)
     rewards = [complex_.step(complex_.action_space.sample())[1] for _ in range(20)]
     assert rewards == [0.0] * 20
+
+
+@pytest.mark.parametrize("scenario", ["detour-start", "large-start"])
+def test_a_start_pair_is_one_layout_whose_complex_scenario_starts_in_s(scenario):
+    """The complex scenario of a start pair is the simple one's maze, every episode from S."""
+    simple, complex_ = (make_env(name).unwrapped for name in SCENARIOS[scenario])
+    assert simple.layout == complex_.layout and simple.random_start and not complex_.random_start
+    starts = []
+    for seed in range(20):
+        complex_.reset(seed=seed)
+        starts.append(complex_.pos.copy())
+    assert np.all(np.abs(np.array(starts) - complex_.start) <= 0.2)
 
 
 def test_shaped_r1_pays_goal_wall_and_new_closest_steps():
