@@ -377,7 +377,7 @@ def _probes(trainer, row):
 def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
     scenario's probe, the errors on exact returns, the reference ``knn_over_observations``, the
-    errors against the critic, the zero-shot row's long probes), recomputed from its cached
+    errors against the critic, the zero-shot row's long probes, the support share), recomputed from its cached
     checkpoint when that is here and is the run stored (the same learning curve): stage 1's for
     the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so
     that their exploration noise is the same; the recomputed diagnostics carry the provenance of
@@ -385,7 +385,8 @@ def _complete(path, row, seed, cache, stage1_cache):
     if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
-    missing = [key for key, _, _ in PROBES[row] if "obs_knn" not in result.get(key, {})]
+    missing = [key for key, _, _ in PROBES[row]
+               if not {"obs_knn", "support_share"} <= result.get(key, {}).keys()]
     run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
     finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
     if not missing or not finished.exists():
@@ -480,7 +481,7 @@ def report(results, figures, section="rl_transfer"):
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
-        lines += (_diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
+        lines += (_chain_lines(rows, pair.split("_")[0] in CONTROLS) + _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
                   + _guard_lines(rows) + _halt_lines(rows) + [""])
         _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
@@ -609,6 +610,66 @@ DIAGNOSTICS = (  # (row, key, what the probe saw)
     ("gbrl", "diagnostics_long",
      f"after GBRL's stage 2, in the complex scenario, a long probe ({LONG_PROBE_EPISODES} episodes)"),
 )
+
+
+CHAIN = (  # (link, what is measured, the path into a diagnose() result), simple -> complex
+    ("the pairs lie in D*", "share of the probe's (s, a) within D*'s support in z", ("support_share",)),
+    ("r_hat", "R^2 of r_hat (ball scope) against the true reward", ("ball", "r_hat_r2")),
+    ("the values themselves", "R^2 of stage 1's critic Q against the MC return, exact transitions",
+     ("critic", "q_r2_exact")),
+    ("Q_hat", "R^2 of Q_hat (ball scope) against the MC return, exact transitions",
+     ("ball", "q_hat_r2_exact")),
+)
+
+
+CHAIN_SPREAD = 0.05   # the least drop that breaks a link: a few seeds' sd can be near 0
+
+
+def _zero_shot(rows, key, path):
+    """One figure of the zero-shot row's diagnostics ``key`` (``path`` into it), per seed."""
+    out = []
+    for r in rows.get("zero-shot", []):
+        value = r.get(key, {})
+        for part in path:
+            value = value.get(part) if isinstance(value, dict) else None
+        out.append(float(value) if isinstance(value, (int, float)) else np.nan)
+    return np.asarray(out, float)
+
+
+def _chain_lines(rows, control):
+    """Where the transfer breaks: each link of the chain from stage 1's values to stage 2's
+    policy measured by stage 1's balls (the zero-shot row's long probes) in the simple scenario
+    and in the complex one, before stage 2. A link holds where the complex scenario's mean is
+    no lower than the simple one's by more than the seed spread (the larger sd, at least
+    ``CHAIN_SPREAD``); the policy update is the target check, GBRL - zero-shot against its
+    spread, on a pair with headroom that is not a ``control``."""
+    if "zero-shot" not in rows:
+        return []
+    out = ["", (f"the chain, stage 1's balls before stage 2, long probes ({len(rows['zero-shot'])} seeds): "
+                "a link holds where the complex scenario keeps the simple one's figure within the "
+                f"seed spread (the larger sd, at least {CHAIN_SPREAD}); with one scenario in both "
+                "stages (the controls) every link must hold"), "",
+           "| link | measure | simple scenario | complex scenario | holds |", "|---|---|---:|---:|---|"]
+    first = None
+    for link, measure, path in CHAIN:
+        simple, complex_ = (_zero_shot(rows, key, path) for key in ("diagnostics_long_simple", "diagnostics_long"))
+        both = np.isfinite(simple) & np.isfinite(complex_)
+        if not both.any():
+            holds = "n/a"
+        else:
+            spread = max(simple[both].std(), complex_[both].std(), CHAIN_SPREAD)
+            holds = "yes" if complex_[both].mean() >= simple[both].mean() - spread else "no"
+        first = first or (link if holds == "no" else None)
+        out.append(f"| {link} | {measure} | {_ms(simple)} | {_ms(complex_)} | {holds} |")
+    t = _targets(rows, MEASURES[0][1])
+    if t is not None:
+        holds = ("n/a: a control (its target is in the headline)" if control else "n/a: no headroom"
+                 if not has_headroom(t) else "yes" if t["gain"] > t["spread"] else "no")
+        first = first or ("the policy update" if holds == "no" else None)
+        out.append(f"| the policy update | GBRL - zero-shot, final success (spread) | | "
+                   f"{t['gain']:+.2f} ({t['spread']:.2f}) | {holds} |")
+    out.append(f"\nfirst link that breaks: {first or 'none'}")
+    return out
 
 
 def _diagnostic_lines(rows):
