@@ -182,6 +182,49 @@ def test_support_radius_and_known_pairs_equal_brute_force(encoder, scope):
     assert approx.support_radius != radius
 
 
+@pytest.mark.parametrize("scope", ["ball", "global"])
+def test_support_radius_with_duplicate_rows_leaves_out_only_the_sample_itself(encoder, scope):
+    """Every row of D* twice: a sample's twin is one of its k nearest others at distance 0,
+    the sample itself is not (left out by its index here, not by its distance)."""
+    obs, actions, rewards, values = small_dstar(150, 10)
+    obs, actions = np.tile(obs, (2, 1)), np.tile(actions, (2, 1))
+    rewards, values = np.tile(rewards, 2), np.tile(values, 2)
+    k = 4
+    approx = ValueApproximator(encoder, n_neighbors=k, scope=scope).fit(obs, actions, rewards, values)
+    Z = encoder.encode(obs, actions)
+    balls = approx.regressor.clusterer_.balls_
+    ball_of_row = np.repeat(np.arange(balls.n_balls), balls.sizes)[np.argsort(balls.order)]
+    own = reference.assign(Z, balls.centers, balls.radii)
+    dist, idx = reference.kneighbors(Z, Z, ball_of_row, balls.ball_labels[ball_of_row], own,
+                                     balls.ball_labels[own], k + 1, scope)
+    others = [d[i != row][:k].mean() for row, (d, i) in enumerate(zip(dist, idx))]
+    assert min(others) < np.median(others)              # twins pull some means down
+    np.testing.assert_allclose(approx.support_radius, np.quantile(others, 0.99), rtol=1e-10)
+
+
+class _Scaled:
+    """An encoder whose z is another's times 2**600: squared distances would overflow, so the
+    balls work in rescaled units (``scale_exponent_``)."""
+
+    def __init__(self, encoder):
+        self.inner = encoder
+
+    def encode(self, obs, actions):
+        return np.ldexp(self.inner.encode(obs, actions), 600)
+
+
+def test_support_radius_and_known_pairs_in_the_units_of_z_when_z_is_rescaled(encoder):
+    obs, actions, rewards, values = small_dstar(300, 8)
+    q_obs, q_actions, _, _ = small_dstar(80, 9)       # within the fitted rows' range
+    plain = ValueApproximator(encoder, n_neighbors=4).fit(obs, actions, rewards, values)
+    big = ValueApproximator(_Scaled(encoder), n_neighbors=4).fit(obs, actions, rewards, values)
+    assert big.regressor.clusterer_.scale_exponent_ != 0
+    np.testing.assert_allclose(big.support_radius, np.ldexp(plain.support_radius, 600), rtol=1e-12)
+    known = plain.predict(q_obs, q_actions, return_known=True)[2]
+    assert 0 < known.sum() < len(known)
+    np.testing.assert_array_equal(big.predict(q_obs, q_actions, return_known=True)[2], known)
+
+
 def test_support_needs_the_balls(encoder):
     obs, actions, rewards, values = small_dstar(100, 10)
     approx = ValueApproximator(encoder, segmenter="kmeans", n_neighbors=3).fit(obs, actions, rewards, values)
