@@ -377,11 +377,12 @@ def _probes(trainer, row):
 def _complete(path, row, seed, cache, stage1_cache):
     """Bring a stored result's diagnostics up to what this version measures (the simple
     scenario's probe, the errors on exact returns, the reference ``knn_over_observations``, the
-    errors against the critic, the zero-shot row's long probes, the support share), recomputed from its cached
-    checkpoint when that is here and is the run stored (the same learning curve): stage 1's for
-    the zero-shot row, the final one for the gbrl row. The probes run in ``run_one``'s order, so
-    that their exploration noise is the same; the recomputed diagnostics carry the provenance of
-    the code that computed them."""
+    errors against the critic, the zero-shot row's long probes, the support share), recomputed
+    from its cached checkpoint when that is here and is the run stored (the same learning
+    curve): stage 1's for the zero-shot row, the final one for the gbrl row. The exploring
+    probes run in ``run_one``'s order, so that their exploration noise is the same; where a
+    recomputed probe does not reproduce every figure stored for it, the result is left as it
+    is. The recomputed diagnostics carry the provenance of the code that computed them."""
     if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
@@ -398,14 +399,32 @@ def _complete(path, row, seed, cache, stage1_cache):
         print(f"{path}: the cached run is not the one stored (another learning curve); its "
               "diagnostics are left as they are", flush=True)
         return
+    if "policy_actions" in result:        # run_one's exploring probe before the diagnostics
+        policy_lookup(trainer, EVAL_SEED + 2)
     for key, env_id, probe_steps in _probes(trainer, row):
         new = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
+        differs = _differs(result.get(key, {}), new)
+        if differs:
+            print(f"{path} {key}: the recomputed probe does not reproduce the stored one "
+                  f"({differs}); its diagnostics are left as they are", flush=True)
+            return
         if key in missing:
-            old = result.get(key, {}).get("ball", {}).get("q_hat_r2")
             result[key] = {**new, "provenance": _provenance()}
-            print(f"{path} {key}: recomputed (ball scope's Q_hat R^2 stored {old}, now "
-                  f"{new.get('ball', {}).get('q_hat_r2')})", flush=True)
+            print(f"{path} {key}: recomputed, every stored figure reproduced", flush=True)
     _write(path, result)
+
+
+def _differs(stored, new):
+    """The first figure of a stored diagnostics dict that ``new`` has and gives otherwise."""
+    for name, value in stored.items():
+        if isinstance(value, dict) and isinstance(new.get(name), dict):
+            inner = _differs(value, new[name])
+            if inner:
+                return f"{name}.{inner}"
+        elif isinstance(value, (int, float)) and name in new and not (
+                value == new[name] or (np.isnan(value) and np.isnan(new[name]))):
+            return f"{name}: {value} stored, {new[name]} now"
+    return None
 
 
 # -- the report ---------------------------------------------------------------------------------
