@@ -409,21 +409,29 @@ def _complete(path, row, seed, cache, stage1_cache):
                   f"({differs}); its diagnostics are left as they are", flush=True)
             return
         if key in missing:
+            what = "every stored figure reproduced" if key in result else "not stored before"
             result[key] = {**new, "provenance": _provenance()}
-            print(f"{path} {key}: recomputed, every stored figure reproduced", flush=True)
+            print(f"{path} {key}: recomputed, {what}", flush=True)
     _write(path, result)
 
 
 def _differs(stored, new):
-    """The first figure of a stored diagnostics dict that ``new`` has and gives otherwise."""
+    """The first figure of a stored diagnostics dict that ``new`` gives otherwise, or has not
+    the same kind of (a number against a dict); figures only ``new`` has are not compared."""
     for name, value in stored.items():
-        if isinstance(value, dict) and isinstance(new.get(name), dict):
-            inner = _differs(value, new[name])
+        if name == "provenance" or name not in new:
+            continue
+        other = new[name]
+        if isinstance(value, dict) or isinstance(other, dict):
+            inner = _differs(value, other) if isinstance(value, dict) and isinstance(other, dict) \
+                else f"{type(value).__name__} stored, {type(other).__name__} now"
             if inner:
-                return f"{name}.{inner}"
-        elif isinstance(value, (int, float)) and name in new and not (
-                value == new[name] or (np.isnan(value) and np.isnan(new[name]))):
-            return f"{name}: {value} stored, {new[name]} now"
+                return f"{name}.{inner}" if isinstance(value, dict) and isinstance(other, dict) else f"{name}: {inner}"
+        elif isinstance(value, (int, float)):
+            same = isinstance(other, (int, float)) and (
+                value == other or (np.isnan(value) and np.isnan(other)))
+            if not same:
+                return f"{name}: {value} stored, {other} now"
     return None
 
 
@@ -657,37 +665,45 @@ def _zero_shot(rows, key, path):
 
 def _chain_lines(rows, control):
     """Where the transfer breaks: each link of the chain from stage 1's values to stage 2's
-    policy measured by stage 1's balls (the zero-shot row's long probes) in the simple scenario
-    and in the complex one, before stage 2. A link holds where the complex scenario's mean is
-    no lower than the simple one's by more than the seed spread (the larger sd, at least
-    ``CHAIN_SPREAD``); the policy update is the target check, GBRL - zero-shot against its
-    spread, on a pair with headroom that is not a ``control``."""
+    policy measured by stage 1's balls and critic (the zero-shot row's long probes) in the
+    simple scenario and in the complex one, before stage 2, over the seeds that have both. A
+    link holds where the complex scenario's mean is no lower than the simple one's by more than
+    the seed spread (the larger sd, at least ``CHAIN_SPREAD``); the policy update is the target
+    check, GBRL - zero-shot against its spread, on a pair with headroom that is not a
+    ``control``. The verdict names the first link that fails and the links not measured."""
     if "zero-shot" not in rows:
         return []
-    out = ["", (f"the chain, stage 1's balls before stage 2, long probes ({len(rows['zero-shot'])} seeds): "
-                "a link holds where the complex scenario keeps the simple one's figure within the "
-                f"seed spread (the larger sd, at least {CHAIN_SPREAD}); with one scenario in both "
-                "stages (the controls) every link must hold"), "",
-           "| link | measure | simple scenario | complex scenario | holds |", "|---|---|---:|---:|---|"]
-    first = None
+    out = ["", ("the chain, stage 1's balls and critic before stage 2, long probes, over the seeds "
+                "measured in both scenarios: a link holds where the complex scenario keeps the simple "
+                f"one's figure within the seed spread (the larger sd, at least {CHAIN_SPREAD}); on the "
+                "controls (one scenario in both stages) every link must hold"), "",
+           "| link | measure | seeds | simple scenario | complex scenario | holds |",
+           "|---|---|---:|---:|---:|---|"]
+    verdicts = []
     for link, measure, path in CHAIN:
         simple, complex_ = (_zero_shot(rows, key, path) for key in ("diagnostics_long_simple", "diagnostics_long"))
         both = np.isfinite(simple) & np.isfinite(complex_)
+        simple, complex_ = simple[both], complex_[both]
         if not both.any():
             holds = "n/a"
         else:
-            spread = max(simple[both].std(), complex_[both].std(), CHAIN_SPREAD)
-            holds = "yes" if complex_[both].mean() >= simple[both].mean() - spread else "no"
-        first = first or (link if holds == "no" else None)
-        out.append(f"| {link} | {measure} | {_ms(simple)} | {_ms(complex_)} | {holds} |")
+            spread = max(simple.std(), complex_.std(), CHAIN_SPREAD)
+            holds = "yes" if complex_.mean() >= simple.mean() - spread else "no"
+        verdicts.append((link, holds))
+        out.append(f"| {link} | {measure} | {both.sum()} | {_ms(simple)} | {_ms(complex_)} | {holds} |")
     t = _targets(rows, MEASURES[0][1])
     if t is not None:
         holds = ("n/a: a control (its target is in the headline)" if control else "n/a: no headroom"
                  if not has_headroom(t) else "yes" if t["gain"] > t["spread"] else "no")
-        first = first or ("the policy update" if holds == "no" else None)
-        out.append(f"| the policy update | GBRL - zero-shot, final success (spread) | | "
+        verdicts.append(("the policy update", holds))
+        out.append(f"| the policy update | GBRL - zero-shot, final success (spread) | {t['seeds']} | | "
                    f"{t['gain']:+.2f} ({t['spread']:.2f}) | {holds} |")
-    out.append(f"\nfirst link that breaks: {first or 'none'}")
+    broken = [link for link, holds in verdicts if holds == "no"]
+    unmeasured = [link for link, holds in verdicts if holds.startswith("n/a")]
+    verdict = f"first link that breaks: {broken[0]}" if broken else "no measured link breaks"
+    if unmeasured:
+        verdict += f" (not measured or not judged: {', '.join(unmeasured)})"
+    out.append("\n" + verdict)
     return out
 
 

@@ -161,7 +161,8 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
 def support_share(trainer, obs, actions):
     """The share of the pairs (s, a) that lie within D*'s support by the current balls
     (``ValueApproximator.support_radius``, the edge ``stage2_halt`` uses): how much of what a
-    scenario shows the policy the balls know. At least 0.99 on D*'s own samples, by construction."""
+    scenario shows the policy the balls know. About 0.99 on the samples the balls hold (the
+    quantile's), by construction."""
     *_, known = trainer.label(obs, actions, return_known=True)
     return float(known.mean())
 

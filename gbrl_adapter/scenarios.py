@@ -11,8 +11,9 @@
 ``detour-start``, ``large-start`` GridMaze-Detour-v0 -> GridMaze-Detour-S-v0 and
               GridMaze-Large-v0 -> GridMaze-Large-S-v0: one layout, the complex scenario starting
               every episode in the S cell (8 and 12 cells from the goal by the path, where the
-              free cells average 8.0 and 7.2), the simple one in any free cell: every state of
-              the complex scenario is one of the simple's, and is worth the same.
+              simple scenario's starts average 8.5 and 7.4), the simple one in any free cell:
+              every position of the complex scenario is one of the simple's and worth the same
+              (what an observation is worth may still differ, as the starts behind it differ).
 Any two gymnasium ids with matching spaces work as well. Observations reach the agents as flat
 float32 vectors; ``HiddenReward`` keeps the complex scenario's reward away from stage 2.
 """

@@ -197,8 +197,12 @@ def test_support_radius_with_duplicate_rows_leaves_out_only_the_sample_itself(en
     own = reference.assign(Z, balls.centers, balls.radii)
     dist, idx = reference.kneighbors(Z, Z, ball_of_row, balls.ball_labels[ball_of_row], own,
                                      balls.ball_labels[own], k + 1, scope)
-    others = [d[i != row][:k].mean() for row, (d, i) in enumerate(zip(dist, idx))]
-    assert min(others) < np.median(others)              # twins pull some means down
+    kept = [d[i != row][:k] for row, (d, i) in enumerate(zip(dist, idx))]
+    # where the sample's own ball is its Eq. 16 ball (always in scope global), its twin is
+    # among its candidates and kept, at distance 0
+    home = (own == ball_of_row) if scope == "ball" else np.ones(len(Z), bool)
+    assert home.mean() > 0.5 and all(d[0] == 0.0 for d, h in zip(kept, home) if h)
+    others = [d.mean() for d in kept]
     np.testing.assert_allclose(approx.support_radius, np.quantile(others, 0.99), rtol=1e-10)
 
 

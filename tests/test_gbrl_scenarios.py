@@ -33,11 +33,13 @@ def test_a_start_pair_is_one_layout_whose_complex_scenario_starts_in_s(scenario)
     """The complex scenario of a start pair is the simple one's maze, every episode from S."""
     simple, complex_ = (make_env(name).unwrapped for name in SCENARIOS[scenario])
     assert simple.layout == complex_.layout and simple.random_start and not complex_.random_start
-    starts = []
+    starts, anywhere = [], set()
     for seed in range(20):
         complex_.reset(seed=seed)
+        simple.reset(seed=seed)
         starts.append(complex_.pos.copy())
-    assert np.all(np.abs(np.array(starts) - complex_.start) <= 0.2)
+        anywhere.add(tuple(np.floor(simple.pos).astype(int)))
+    assert np.all(np.abs(np.array(starts) - complex_.start) <= 0.2) and len(anywhere) > 5
 
 
 def test_shaped_r1_pays_goal_wall_and_new_closest_steps():
