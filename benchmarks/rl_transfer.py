@@ -523,7 +523,7 @@ def _targets(rows, measure):
     """The issue's target checks on one measure of success (``measure`` of a result), each over
     the seeds its rows share: the zero-shot, GBRL and with-reward means, GBRL / with-reward,
     GBRL - zero-shot against the seed spread, and GBRL minus each ablation or variant (with its
-    seeds); None without the three rows."""
+    seeds and the sd of the seed-wise difference, the paired spread); None without the three rows."""
     if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
         return None
     success = {k: {r["seed"]: measure(r) for r in rows[k]} for k in rows}
@@ -541,7 +541,7 @@ def _targets(rows, measure):
         if name in success:
             (g2, other), n2 = paired("gbrl", name)
             if n2:
-                others[name] = (g2.mean() - other.mean(), n2)
+                others[name] = (g2.mean() - other.mean(), n2, (g2 - other).std())
     return {"seeds": n, "means": (z.mean(), g.mean(), w.mean()),
             "ratio": g.mean() / w.mean() if w.mean() > 0 else float("nan"),
             "gain": g.mean() - z.mean(), "spread": max(g.std(), z.std()), "others": others,
@@ -563,7 +563,8 @@ def _target_lines(rows, measure, what):
             f"({'headroom' if has_headroom(t) else 'no headroom: not a test of the claim'}); GBRL / "
             f"with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); GBRL - zero-shot = {t['gain']:+.2f} "
             f"against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
-    out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds)" for name, (diff, n) in t["others"].items()]
+    out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds, sd of the seed-wise difference {sd:.2f})"
+            for name, (diff, n, sd) in t["others"].items()]
     return ["".join(out)]
 
 
@@ -574,7 +575,7 @@ def _variant(t, name):
     """A variant row's mean success over the seeds it shares with GBRL (``_targets``' others)."""
     if name not in t["others"]:
         return "n/a"
-    diff, n = t["others"][name]
+    diff, n, _ = t["others"][name]
     return f"{t['means'][1] - diff:.2f}" + ("" if n == t["seeds"] else f" ({n} seeds)")
 
 
