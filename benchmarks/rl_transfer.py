@@ -109,8 +109,8 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # of 1024 steps in Detour, 40 in Large (PPO solves GridMaze-Small in about 4)
     "gridmaze-detour-ppo": ({"scenario": "gridmaze-detour", "algo": "ppo"}, (20_480, 40_960)),
     # one layout in both stages, the complex scenario starting every episode in the S cell:
-    # each state it shows is one of the simple scenario's and is worth the same there (the
-    # premise by construction, as far as z keeps it); gridmaze-detour-ppo's budgets
+    # each position it shows is one of the simple scenario's and is worth the same there (the
+    # premise by construction, as far as the observation and z keep it); gridmaze-detour-ppo's budgets
     "detour-start-ppo": ({"scenario": "detour-start", "algo": "ppo"}, (20_480, 40_960)),
     "large-start-ppo": ({"scenario": "large-start", "algo": "ppo"}, (20_480, 40_960)),
     # positive controls: one scenario in both stages, so that GBRL's balls come from the very
@@ -129,6 +129,11 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
 }
 CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo", "control-large-td3",
             "control-large-ddpg")
+
+
+def is_control(tag):
+    """Whether a stored pair_budget tag (``<pair>_<budget>``) is one of the ``CONTROLS``."""
+    return tag.split("_")[0] in CONTROLS
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
@@ -422,11 +427,12 @@ def _differs(stored, new):
         if name == "provenance" or name not in new:
             continue
         other = new[name]
-        if isinstance(value, dict) or isinstance(other, dict):
-            inner = _differs(value, other) if isinstance(value, dict) and isinstance(other, dict) \
-                else f"{type(value).__name__} stored, {type(other).__name__} now"
+        if isinstance(value, dict) and isinstance(other, dict):
+            inner = _differs(value, other)
             if inner:
-                return f"{name}.{inner}" if isinstance(value, dict) and isinstance(other, dict) else f"{name}: {inner}"
+                return f"{name}.{inner}"
+        elif isinstance(value, dict) or isinstance(other, dict):
+            return f"{name}: {type(value).__name__} stored, {type(other).__name__} now"
         elif isinstance(value, (int, float)):
             same = isinstance(other, (int, float)) and (
                 value == other or (np.isnan(value) and np.isnan(other)))
@@ -508,7 +514,7 @@ def report(results, figures, section="rl_transfer"):
                          f"{_ms([r['simple']['success'] for r in rows['zero-shot']])}")
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
-        lines += (_chain_lines(rows, pair.split("_")[0] in CONTROLS) + _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
+        lines += (_chain_lines(rows, is_control(pair)) + _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
                   + _guard_lines(rows) + _halt_lines(rows) + [""])
         _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
@@ -599,7 +605,7 @@ def _headline_lines(by_pair):
                 continue
             means = " | ".join(f"{m:.2f}" for m in t["means"])
             headroom = f"{t['headroom']:+.2f} (spread {t['headroom_spread']:.2f})"
-            if tag.split("_")[0] in CONTROLS:
+            if is_control(tag):
                 if what == "final":      # a short stage 1 has too few evaluations for the other
                     z, g, w = t["means"]
                     paper, halt = (_variant(t, name) for name in ("gbrl-paper", "gbrl-halt"))
