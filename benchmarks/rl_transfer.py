@@ -68,6 +68,7 @@ import csv
 import dataclasses
 import functools
 import importlib.metadata
+import itertools
 import json
 import os
 import platform
@@ -158,6 +159,18 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
                   {"stage2_halt": 1.0}),
     "knn-halt": ("ablation: plain kNN, no balls, with stage2_halt=1",
                  {"scope": "global", "stage2_halt": 1.0}),
+    "gbrl-transition": ("variant: reward_lookup=transition (r_hat on the observed (s, s' - s))",
+                        {"reward_lookup": "transition"}),
+    "gbrl-critic": ("variant: stage2_bootstrap=critic (the critic's target on itself, r_hat alone)",
+                    {"stage2_bootstrap": "critic"}),
+    **{name: (label, {"reward_lookup": "transition", "stage2_bootstrap": "critic", **settings})
+       for name, label, settings in (
+           ("gbrl-tc", "GBRL, transition r_hat and critic bootstrap (both variants)", {}),
+           ("knn-tc", "ablation of it: plain kNN, no balls (scope=global)", {"scope": "global"}),
+           ("kmeans-tc", "ablation of it: KMeans (k = 10) instead of the balls",
+            {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
+           ("dbscan-tc", "ablation of it: DBSCAN (k-distance eps) instead of the balls",
+            {"segmenter": "dbscan"}))},
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -523,14 +536,20 @@ def report(results, figures, section="rl_transfer"):
 
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
 RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
+VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc")
+# the stage 2s whose targets the report checks: (row, its ablations, the rows it is compared with)
+METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
+           ("gbrl-tc", ("knn-tc", "kmeans-tc", "dbscan-tc"), ("gbrl", "gbrl-transition", "gbrl-critic")))
 
 
-def _targets(rows, measure):
-    """The issue's target checks on one measure of success (``measure`` of a result), each over
-    the seeds its rows share: the zero-shot, GBRL and with-reward means, GBRL / with-reward,
-    GBRL - zero-shot against the seed spread, and GBRL minus each ablation or variant (with its
-    seeds and the sd of the seed-wise difference, the paired spread); None without the three rows."""
-    if not {"gbrl", "reward", "zero-shot"} <= rows.keys():
+def _targets(rows, measure, method=METHODS[0]):
+    """The issue's target checks on one measure of success (``measure`` of a result) for one
+    stage 2 (``method``, of ``METHODS``), each over the seeds its rows share: the zero-shot,
+    method and with-reward means, method / with-reward, method - zero-shot against the seed
+    spread, and the method minus each of its ablations and compared rows (with its seeds and the
+    sd of the seed-wise difference, the paired spread); None without the three rows."""
+    gbrl, ablations, compared = method
+    if not {gbrl, "reward", "zero-shot"} <= rows.keys():
         return None
     success = {k: {r["seed"]: measure(r) for r in rows[k]} for k in rows}
 
@@ -539,13 +558,13 @@ def _targets(rows, measure):
         seeds = sorted(set.intersection(*(set(success[n]) for n in names)))
         return [np.array([success[n][s] for s in seeds]) for n in names], len(seeds)
 
-    (g, w, z), n = paired("gbrl", "reward", "zero-shot")
+    (g, w, z), n = paired(gbrl, "reward", "zero-shot")
     if n == 0:
         return None
     others = {}
-    for name in (*ABLATIONS, *VAE_ROWS, "gbrl-paper", "gbrl-halt"):
+    for name in (*ablations, *compared):
         if name in success:
-            (g2, other), n2 = paired("gbrl", name)
+            (g2, other), n2 = paired(gbrl, name)
             if n2:
                 others[name] = (g2.mean() - other.mean(), n2, (g2 - other).std())
     return {"seeds": n, "means": (z.mean(), g.mean(), w.mean()),
@@ -561,17 +580,21 @@ def has_headroom(t):
 
 
 def _target_lines(rows, measure, what):
-    t = _targets(rows, measure)
-    if t is None:
-        return []
-    out = [(f"\ntarget checks on the {what}, over the seeds each comparison's rows share: with reward - "
-            f"zero-shot = {t['headroom']:+.2f} against a seed spread of {t['headroom_spread']:.2f} "
-            f"({'headroom' if has_headroom(t) else 'no headroom: not a test of the claim'}); GBRL / "
-            f"with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); GBRL - zero-shot = {t['gain']:+.2f} "
-            f"against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
-    out += [f"; GBRL - {name} = {diff:+.2f} ({n} seeds, sd of the seed-wise difference {sd:.2f})"
-            for name, (diff, n, sd) in t["others"].items()]
-    return ["".join(out)]
+    lines = []
+    for method in METHODS:
+        t = _targets(rows, measure, method)
+        if t is None:
+            continue
+        name = method[0]
+        out = [(f"\ntarget checks of {name} on the {what}, over the seeds each comparison's rows share: "
+                f"with reward - zero-shot = {t['headroom']:+.2f} against a seed spread of "
+                f"{t['headroom_spread']:.2f} ({'headroom' if has_headroom(t) else 'no headroom: not a test of the claim'}); "
+                f"{name} / with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); {name} - zero-shot = "
+                f"{t['gain']:+.2f} against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
+        out += [f"; {name} - {other} = {diff:+.2f} ({n} seeds, sd of the seed-wise difference {sd:.2f})"
+                for other, (diff, n, sd) in t["others"].items()]
+        lines.append("".join(out))
+    return lines
 
 
 MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success))
@@ -590,44 +613,46 @@ def _headline_lines(by_pair):
     and measure of success, each pair marked with or without headroom."""
     out = ["### headline: the positive controls (one scenario in both stages)", "",
            ("| pair_budget | seeds | stage 1 | GBRL | GBRL, the paper's stage 2 | GBRL, stage2_halt=1 | "
+            "GBRL, transition r_hat and critic bootstrap | "
             "with reward | with reward - stage 1 (headroom > spread) | GBRL - stage 1 (target >= 0) | "
             "GBRL / stage 1 | GBRL / with reward |"),
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    tests = ["", "### headline: the targets, per pair and budget", "",
-             ("| pair_budget | success | seeds | headroom | zero-shot | GBRL | with reward | GBRL / with reward "
-              f"(target >= {RATIO_TARGET:.2f}) | GBRL - zero-shot (target > spread) | GBRL - best of kNN, "
-              "K-means, DBSCAN (target > 0) | targets met | GBRL, stage2_halt=1 |"),
-             "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for tag, rows in by_pair.items():
-        for what, measure in MEASURES:
-            t = _targets(rows, measure)
-            if t is None:
-                continue
-            means = " | ".join(f"{m:.2f}" for m in t["means"])
-            headroom = f"{t['headroom']:+.2f} (spread {t['headroom_spread']:.2f})"
-            if is_control(tag):
-                if what == "final":      # a short stage 1 has too few evaluations for the other
-                    z, g, w = t["means"]
-                    paper, halt = (_variant(t, name) for name in ("gbrl-paper", "gbrl-halt"))
-                    out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {halt} | {w:.2f} | {headroom} | "
-                               f"{t['gain']:+.2f} | {g / z if z > 0 else float('nan'):.2f} | {t['ratio']:.2f} |")
-                continue
-            met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
-            if all(name in t["others"] for name in ABLATIONS):
-                worst = min(t["others"][name][0] for name in ABLATIONS)
-                ablations = f"{worst:+.2f}"
-                met.append(worst > 0)
-            else:
-                ablations = "n/a"
-            tests.append(f"| {tag} | {what} | {t['seeds']} | {'yes' if has_headroom(t) else 'no'}: {headroom} | "
-                         f"{means} | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | "
-                         f"{ablations} | {sum(met)} of {len(met)} | {_variant(t, 'gbrl-halt')} |")
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    tests = ["", "### headline: the targets, per pair, budget and stage 2", "",
+             ("| pair_budget | stage 2 | success | seeds | headroom | zero-shot | stage 2's row | with reward | "
+              f"row / with reward (target >= {RATIO_TARGET:.2f}) | row - zero-shot (target > spread) | row - best "
+              "of its kNN, K-means, DBSCAN (target > 0) | targets met | GBRL, stage2_halt=1 |"),
+             "|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for (tag, rows), method, (what, measure) in itertools.product(by_pair.items(), METHODS, MEASURES):
+        t = _targets(rows, measure, method)
+        if t is None or (is_control(tag) and method is not METHODS[0]):
+            continue
+        means = " | ".join(f"{m:.2f}" for m in t["means"])
+        headroom = f"{t['headroom']:+.2f} (spread {t['headroom_spread']:.2f})"
+        if is_control(tag):
+            if what == "final":      # a short stage 1 has too few evaluations for the other
+                z, g, w = t["means"]
+                paper, halt, tc = (_variant(t, name) for name in ("gbrl-paper", "gbrl-halt", "gbrl-tc"))
+                out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {halt} | {tc} | {w:.2f} | "
+                           f"{headroom} | {t['gain']:+.2f} | {g / z if z > 0 else float('nan'):.2f} | "
+                           f"{t['ratio']:.2f} |")
+            continue
+        met = [t["ratio"] >= RATIO_TARGET, t["gain"] > t["spread"]]
+        if all(name in t["others"] for name in method[1]):
+            worst = min(t["others"][name][0] for name in method[1])
+            ablations = f"{worst:+.2f}"
+            met.append(worst > 0)
+        else:
+            ablations = "n/a"
+        tests.append(f"| {tag} | {method[0]} | {what} | {t['seeds']} | {'yes' if has_headroom(t) else 'no'}: {headroom} | "
+                     f"{means} | {t['ratio']:.2f} | {t['gain']:+.2f} (spread {t['spread']:.2f}) | "
+                     f"{ablations} | {sum(met)} of {len(met)} | {_variant(t, 'gbrl-halt')} |")
     tests.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
                  f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
                  f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
                  "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
-                 "larger sd of GBRL and zero-shot; the ablations and stage2_halt=1 over the seeds each shares "
-                 "with GBRL\n")
+                 "larger sd of the row and zero-shot; the ablations and stage2_halt=1 over the seeds each shares "
+                 "with the row; gbrl-tc: reward_lookup=transition and stage2_bootstrap=critic, its "
+                 "ablations (knn-tc, kmeans-tc, dbscan-tc) with the same two settings\n")
     out.append(f"\nsuccess of the final {EPISODES} greedy episodes, means over the seeds the rows share "
                "(the paper's stage 2 and stage2_halt=1 over those they share with GBRL)")
     return (out if len(out) > 5 else []) + tests

@@ -19,6 +19,9 @@ SEGMENTERS = ("gb", "kmeans", "dbscan")
 REPRESENTATIONS = ("vae", "observation")
 BALL_VALUES = ("critic", "return")   # the value a sample brings to Eq. 15: Q_i, or its return
 GUARD_ESTIMATORS = ("stage1", "pair")   # what scores stage 2's guard (guard.py)
+# What r_hat of a transition is looked up on: its pair's code z(s, a) (Eq. 15), or the transition
+# (s, s' - s) itself, whose next state stage 2 observes (``TransitionEncoder``)
+REWARD_LOOKUPS = ("pair", "transition")
 # The support's edge (``ValueApproximator.support_radius``): this quantile of D*'s own distances
 SUPPORT_QUANTILE = 0.99
 
@@ -76,6 +79,26 @@ class PairEncoder:
 def _pairs(obs, actions):
     return np.hstack([np.asarray(obs, dtype=np.float64),
                       np.asarray(actions, dtype=np.float64).reshape(len(obs), -1)])
+
+
+class TransitionEncoder(PairEncoder):
+    """A transition (s, s') represented by s and the change s' - s it brought, each column
+    divided by its standard deviation over D* (``PairEncoder``'s scaling): what the paper's z is
+    to encode, "the environmental influence", taken as observed. Stage 2 sees s', only not the
+    reward, so a transition's r_hat can be looked up on what it did rather than on what z says
+    the action does (``reward_lookup="transition"``)."""
+
+    def train(self, data, steps):
+        """The columns' standard deviations over D*'s transitions (``data``: obs, next_obs)."""
+        return super().train({"obs": data["obs"], "actions": _change(data["obs"], data["next_obs"])}, steps)
+
+    def encode(self, obs, next_obs):
+        """The scaled (s, s' - s) as C-contiguous float64 (the balls' input)."""
+        return super().encode(obs, _change(obs, next_obs))
+
+
+def _change(obs, next_obs):
+    return np.asarray(next_obs, dtype=np.float64) - np.asarray(obs, dtype=np.float64)
 
 
 class SegmentRegressor:
@@ -152,34 +175,63 @@ class ValueApproximator:
     ``encoder`` is a ``LatentEncoder`` (or an ``ObservationEncoder``); ``values`` are the
     critic's Q(s, a) (V(s) for PPO). ``min_capacity``, ``capacity_mode``, ``merge`` and
     ``split_iterations`` build the balls (``GranularBallRegressor``; segmenter "gb" only).
+    With ``reward_lookup="transition"`` a second segmentation, of D*'s transitions
+    (``TransitionEncoder``), answers ``transition_rewards``; Q_hat stays on z.
     """
 
     def __init__(self, encoder, *, segmenter="gb", n_neighbors=5, scope="ball", min_capacity=10,
                  capacity_mode="reject", merge="extent", split_iterations=3, segmenter_params=None,
-                 seed=0):
+                 reward_lookup="pair", seed=0):
         if segmenter not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {segmenter!r}; known: {SEGMENTERS}")
+        if reward_lookup not in REWARD_LOOKUPS:
+            raise ValueError(f"unknown reward_lookup {reward_lookup!r}; known: {REWARD_LOOKUPS}")
         self.encoder, self.segmenter, self.n_neighbors = encoder, segmenter, n_neighbors
         self.scope, self.min_capacity = scope, min_capacity
         self.capacity_mode, self.merge, self.split_iterations = capacity_mode, merge, split_iterations
         self.segmenter_params, self.seed = dict(segmenter_params or {}), seed
-        self.regressor = None
+        self.reward_lookup = reward_lookup
+        self.regressor = self.reward_regressor = None
+        self.transition_encoder = TransitionEncoder()
         self._support = (None, None)     # (regressor, its support_radius)
 
-    def fit(self, obs, actions, rewards, values):
-        """Encode D*, build the segmentation (the balls, Eq. 10-14) and keep r and Q per sample."""
-        Z = self.encoder.encode(obs, actions)
-        y = np.column_stack([rewards, values]).astype(np.float64)
+    def _segmentation(self):
+        """An unfitted regressor of the configured segmentation (the balls, or Table 12's)."""
         if self.segmenter == "gb":
-            regressor = GranularBallRegressor(
+            return GranularBallRegressor(
                 n_neighbors=self.n_neighbors, scope=self.scope, min_capacity=self.min_capacity,
                 capacity_mode=self.capacity_mode, merge=self.merge,
                 split_iterations=self.split_iterations)
-        else:
-            regressor = SegmentRegressor(self.segmenter, self.n_neighbors, self.seed,
-                                         **self.segmenter_params)
-        self.regressor = regressor.fit(Z, y)       # in place only once fitted
+        return SegmentRegressor(self.segmenter, self.n_neighbors, self.seed, **self.segmenter_params)
+
+    def fit(self, obs, actions, rewards, values, next_obs=None):
+        """Encode D*, build the segmentation (the balls, Eq. 10-14) and keep r and Q per sample;
+        with ``reward_lookup="transition"`` also ``fit_transitions`` on ``next_obs``."""
+        Z = self.encoder.encode(obs, actions)
+        y = np.column_stack([rewards, values]).astype(np.float64)
+        self.regressor = self._segmentation().fit(Z, y)       # in place only once fitted
+        if self.reward_lookup == "transition":
+            if next_obs is None:
+                raise ValueError("reward_lookup='transition' needs the next states of D*'s samples")
+            self.fit_transitions(obs, next_obs, rewards)
         return self
+
+    def fit_transitions(self, obs, next_obs, rewards):
+        """The segmentation of D*'s transitions (s, s' - s), each holding its reward."""
+        data = {"obs": obs, "next_obs": next_obs}
+        self.transition_encoder.train(data, 0)
+        self.reward_regressor = self._segmentation().fit(
+            self.transition_encoder.encode(obs, next_obs), np.asarray(rewards, dtype=np.float64))
+        return self
+
+    def transition_rewards(self, obs, next_obs):
+        """r_hat of observed transitions (Eq. 15 over D*'s transitions, ``fit_transitions``)."""
+        if self.reward_regressor is None:
+            raise RuntimeError("the transitions of D* have not been segmented (fit_transitions)")
+        X = self.transition_encoder.encode(obs, next_obs)
+        if self.segmenter == "gb":
+            return self.reward_regressor.predict(X, check_input=False)
+        return self.reward_regressor.predict(X)
 
     @property
     def n_segments(self):

@@ -76,6 +76,10 @@ HELP = {
     "stage2_halt": "stage 2 (reward-free): kappa of MOReL's pessimism; a pair farther from D*'s "
                    "samples in z than the 99th percentile of their own neighbour distances halts "
                    "with reward -kappa (0: off, the paper's)",
+    "reward_lookup": "stage 2 (reward-free): what r_hat is looked up on: pair (z(s, a), the paper's) "
+                     "or transition (the observed (s, s' - s), a second segmentation of D*)",
+    "stage2_bootstrap": "stage 2 (reward-free): what the critic's target bootstraps on: balls (Q_hat, "
+                        "Eq. 3) or critic (the critic itself; the balls give r_hat alone)",
     "guard_estimator": "what scores the guard's episodes: stage1 (a frozen copy of stage 1's VAE and "
                        "balls) or pair (balls on stage 1's samples over (s, a) itself, no VAE)",
     "ball_values": "Eq. 15's value of a stage 1 sample: critic (its Q(s, a), the paper) or return (the "

@@ -9,8 +9,8 @@ from granular_ball.balls import CAPACITY_MODES, MERGE_RULES
 from granular_ball.cluster import SCOPES
 
 from .agents import AGENTS
-from .approximator import BALL_VALUES, GUARD_ESTIMATORS, REPRESENTATIONS, SEGMENTERS
-from .labels import VALUE_TIMINGS
+from .approximator import BALL_VALUES, GUARD_ESTIMATORS, REPRESENTATIONS, REWARD_LOOKUPS, SEGMENTERS
+from .labels import BOOTSTRAPS, VALUE_TIMINGS
 from .scenarios import SCENARIOS
 from .vae import VAE_REDUCTIONS
 
@@ -19,7 +19,8 @@ CHOICES = {  # every setting with a fixed set of values, taken from the module t
     "scenario": tuple(sorted(SCENARIOS)), "algo": AGENTS, "segmenter": SEGMENTERS,
     "scope": tuple(SCOPES), "value_timing": tuple(VALUE_TIMINGS), "representation": REPRESENTATIONS,
     "vae_reduction": tuple(VAE_REDUCTIONS), "ball_capacity_mode": tuple(CAPACITY_MODES),
-    "ball_merge": MERGE_RULES, "ball_values": BALL_VALUES, "guard_estimator": GUARD_ESTIMATORS}
+    "ball_merge": MERGE_RULES, "ball_values": BALL_VALUES, "guard_estimator": GUARD_ESTIMATORS,
+    "reward_lookup": REWARD_LOOKUPS, "stage2_bootstrap": BOOTSTRAPS}
 AT_LEAST = {  # integer settings: the smallest allowed value
     "seed": 0, "threads": 1, "pretrain_steps": 1, "finetune_steps": 0, "learning_starts": 0,
     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "batch_size": 1, "buffer_size": 1,
@@ -107,6 +108,11 @@ class Config:
     # stage 2's pessimism (a departure from the paper; 0: off): a pair outside D*'s support
     # halts with reward -stage2_halt (MOReL's pessimistic MDP; Trainer._known)
     stage2_halt: float = 0.0
+    # departures from Eq. 3 and 15 (docs/gbrl-stage2.md): r_hat looked up on the observed
+    # transition (s, s' - s) instead of z(s, a); the critic's target bootstrapping on the critic
+    # itself instead of Q_hat ("balls", "pair": the paper's)
+    reward_lookup: str = "pair"
+    stage2_bootstrap: str = "balls"
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -148,6 +154,18 @@ class Config:
             raise ConfigError("stage2_halt", self.stage2_halt,
                               f"must be 0 with segmenter={self.segmenter!r}: D*'s support is "
                               "measured with the balls (segmenter gb)")
+        if self.stage2_bootstrap == "critic" and self.stage2_halt > 0.0:
+            raise ConfigError("stage2_halt", self.stage2_halt,
+                              "must be 0 with stage2_bootstrap='critic': a halt's value -kappa "
+                              "replaces Q_hat, which the critic's target then does not read")
+        if self.stage2_bootstrap == "critic" and self.ball_values != "critic":
+            raise ConfigError("ball_values", self.ball_values,
+                              "must be 'critic' with stage2_bootstrap='critic': the balls' values "
+                              "are not read by stage 2's targets then")
+        if self.reward_lookup == "transition" and self.stage2_guard > 0:
+            raise ConfigError("stage2_guard", self.stage2_guard,
+                              "must be 0 with reward_lookup='transition': the guard scores greedy "
+                              "episodes on their pairs (s, a)")
         if not isinstance(self.segmenter_params, dict):
             raise ConfigError("segmenter_params", self.segmenter_params, "must be a dict")
         if self.segmenter == "gb" and self.segmenter_params:

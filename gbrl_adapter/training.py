@@ -164,7 +164,8 @@ class Trainer:
                                  scope=c.scope, min_capacity=c.min_capacity,
                                  capacity_mode=c.ball_capacity_mode, merge=c.ball_merge,
                                  split_iterations=c.ball_split_iterations,
-                                 segmenter_params=c.segmenter_params, seed=c.seed)
+                                 segmenter_params=c.segmenter_params,
+                                 reward_lookup=c.reward_lookup, seed=c.seed)
 
     def vae_actions(self, actions):
         """Actions as the VAE sees them: one-hot for a discrete space, else as stored."""
@@ -224,9 +225,23 @@ class Trainer:
         """Give the D* samples collected since the last rebuild their r_hat from the current balls."""
         data = self.dstar.arrays()
         if self.labelled < self.dstar.size:
-            r_hat, _ = self.label(data["obs"][self.labelled:], data["actions"][self.labelled:])
-            data["rewards"][self.labelled:] = r_hat
+            new = slice(self.labelled, self.dstar.size)
+            r_hat, _ = self.label(data["obs"][new], data["actions"][new])
+            data["rewards"][new] = self._rewards(data["obs"][new], data["next_obs"][new], r_hat)
             self.labelled = self.dstar.size
+
+    def _rewards(self, obs, next_obs, r_hat, actions=None):
+        """r_hat of the transitions (s, s'): ``r_hat`` looked up on their pairs (or, when it is
+        None, looked up now on ``actions``), or with ``reward_lookup="transition"`` looked up on
+        the transitions themselves."""
+        if self.config.reward_lookup == "transition":
+            return self.approximator.transition_rewards(obs, next_obs)
+        return self.label(obs, actions)[0] if r_hat is None else r_hat
+
+    def fit_transitions(self, n):
+        """``reward_lookup="transition"``: segment D*'s first ``n`` transitions with their rewards."""
+        data = {key: value[:n] for key, value in self.dstar.arrays().items()}
+        self.approximator.fit_transitions(data["obs"], data["next_obs"], data["rewards"])
 
     def build_balls(self, revalue=False):
         """Encode D* and (re)build the segmentation with each sample's reward and value; the
@@ -237,7 +252,7 @@ class Trainer:
         if refresh or revalue:
             self._values = self.sample_values(n)
         self.approximator.fit(data["obs"][:n], self.vae_actions(data["actions"][:n]),
-                              data["rewards"][:n], self._values[:n])
+                              data["rewards"][:n], self._values[:n], data["next_obs"][:n])
         self.log.write(stage=self.stage, step=self.step, event="rebuild",
                        n_segments=self.approximator.n_segments)
 
@@ -340,7 +355,8 @@ class Trainer:
             if self.guard is not None:
                 self.guard.start(self)
         env = self.complex_env if reward_free else make_env(self.complex_id)
-        labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing)
+        labels = for_stage(reward_free, self.agent.on_policy, self.config.value_timing,
+                           self.config.stage2_bootstrap)
         with self._saved_on_interrupt():
             loop(env, self.complex_id, steps, labels)
         if self.guard is not None:
@@ -398,13 +414,17 @@ class Trainer:
 
     def label_transitions(self, obs, actions, next_obs):
         """r_hat at (s, a) and Q_hat at (s', pi'(s')) (Eq. 3, 15), in one look-up; with
-        ``stage2_halt`` a pair outside D*'s support halts (``_known``)."""
+        ``stage2_halt`` a pair outside D*'s support halts (``_known``); with
+        ``stage2_bootstrap="critic"`` r_hat alone (the Q_hat returned are zeros, not used)."""
         n = len(obs)
+        if self.config.stage2_bootstrap == "critic":     # r_hat alone: the critic bootstraps
+            return self._rewards(obs, next_obs, None, actions), np.zeros(n)
         nxt = self.agent.target_actions(next_obs).reshape(n, -1)
         r_hat, q_hat, known = self._known(np.concatenate([obs, next_obs]), np.concatenate([actions, nxt]))
         halt = -self.config.stage2_halt
         q_next = np.where(known[n:], q_hat[n:], halt)
-        return np.where(known[:n], r_hat[:n], halt), np.where(known[:n], q_next, 0.0)
+        r_hat = self._rewards(obs, next_obs, r_hat[:n])
+        return np.where(known[:n], r_hat, halt), np.where(known[:n], q_next, 0.0)
 
     def _known(self, obs, actions):
         """(r_hat, Q_hat, known) of a batch of pairs. MOReL's pessimistic MDP (Kidambi et al.,
@@ -484,8 +504,11 @@ class Trainer:
     def label_rollout(self, rollout):
         """PPO's stage 2 labels, in one look-up: r_hat(s_t, a_t) and the pair (V_hat(s_t),
         V_hat(s_{t+1})), each V_hat taken at the greedy action pi(s) as for Q_hat in Eq. 3. A step
-        that ``stage2_halt`` halts is marked terminated and an episode end in ``rollout``."""
+        that ``stage2_halt`` halts is marked terminated and an episode end in ``rollout``. With
+        ``stage2_bootstrap="critic"``, r_hat alone and None (the returns bootstrap on the critic)."""
         obs, nxt = rollout["obs"], rollout["next_obs"]
+        if self.config.stage2_bootstrap == "critic":     # r_hat alone: the critic bootstraps
+            return self._rewards(obs, nxt, None, rollout["actions"]).astype(np.float32), None
         n, actor = len(obs), self.agent.target_actions
         r_hat, v_hat, known = self._known(np.concatenate([obs, obs, nxt]),
                                           np.concatenate([rollout["actions"], actor(obs), actor(nxt)]))
@@ -493,7 +516,8 @@ class Trainer:
         v_hat = np.where(known, v_hat, halt)
         halted = ~known[:n]                      # the trace ends at a halt, as at a terminal state
         rollout["terminated"][halted] = rollout["episode_end"][halted] = 1.0
-        return np.where(halted, halt, r_hat[:n]).astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
+        r_hat = self._rewards(obs, nxt, r_hat[:n])
+        return np.where(halted, halt, r_hat).astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
 
     # -- checkpoints ----------------------------------------------------------------------
     def state(self):
@@ -503,6 +527,8 @@ class Trainer:
                 "encoder": self.encoder.state_dict(), "replay": self.replay.state_dict(),
                 "dstar": self.dstar.state_dict(), "rng": self.rng.bit_generator.state,
                 "approximator": self.approximator.regressor,
+                "transitions": (self.approximator.transition_encoder.state_dict(),
+                                self.approximator.reward_regressor),
                 "values": getattr(self, "_values", None),
                 "guard": None if self.guard is None else self.guard.state_dict()}
 
@@ -539,6 +565,13 @@ class Trainer:
         except (KeyError, RuntimeError, ValueError) as err:
             raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
         trainer.approximator.regressor = state["approximator"]
+        encoder_state, reward_regressor = state.get("transitions", ({}, None))
+        if trainer.config.reward_lookup == "transition":
+            if reward_regressor is None:     # chosen at stage 2's start: stage 1's transitions
+                trainer.fit_transitions(trainer.stage1_size)
+            else:
+                trainer.approximator.transition_encoder.load_state_dict(encoder_state)
+                trainer.approximator.reward_regressor = reward_regressor
         if trainer.guard is not None and state.get("guard") is not None:
             trainer.guard.load_state_dict(state["guard"], trainer)
         if state["values"] is not None:
@@ -590,7 +623,8 @@ class Trainer:
 BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes",
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
-FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator", "stage2_halt"}   # set when stage 2 starts: changeable only before then
+FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator", "stage2_halt",
+                     "reward_lookup", "stage2_bootstrap"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

@@ -9,7 +9,8 @@ from sklearn.cluster import DBSCAN, KMeans
 from sklearn.metrics import adjusted_rand_score
 from sklearn.neighbors import NearestNeighbors
 
-from gbrl_adapter.approximator import ObservationEncoder, PairEncoder, ValueApproximator
+from gbrl_adapter.approximator import (ObservationEncoder, PairEncoder, TransitionEncoder,
+                                       ValueApproximator)
 from gbrl_adapter.vae import LatentEncoder
 
 
@@ -88,6 +89,47 @@ def test_pair_encoder_scales_each_column_of_s_and_a_by_its_spread():
     restored.load_state_dict(encoder.state_dict())
     np.testing.assert_array_equal(restored.encode(obs, actions), encoder.encode(obs, actions))
     assert PairEncoder().state_dict() == {}
+
+
+@pytest.mark.parametrize("segmenter", ["gb", "kmeans"])
+def test_transition_rewards_are_eq15_over_the_scaled_transitions(encoder, segmenter):
+    """reward_lookup="transition": r_hat is Eq. 15 over D*'s (s, s' - s), each column scaled by
+    its sd, with the same segmentation; Q_hat stays the pair's, on z."""
+    obs, actions, rewards, values = small_dstar(300, 8)
+    rng = np.random.default_rng(9)
+    nxt = (obs + rng.normal(0.0, 0.1, size=obs.shape)).astype(np.float32)
+    q_obs, q_actions, _, _ = small_dstar(50, 10)
+    q_next = (q_obs + rng.normal(0.0, 0.1, size=q_obs.shape)).astype(np.float32)
+    params = {"segmenter_params": {"n_clusters": 4}} if segmenter == "kmeans" else {}
+    pair = ValueApproximator(encoder, segmenter=segmenter, n_neighbors=4, scope="global", **params)
+    pair.fit(obs, actions, rewards, values)
+    approx = ValueApproximator(encoder, segmenter=segmenter, n_neighbors=4, scope="global",
+                               reward_lookup="transition", **params)
+    approx.fit(obs, actions, rewards, values, nxt)
+    np.testing.assert_array_equal(approx.predict(q_obs, q_actions)[1], pair.predict(q_obs, q_actions)[1])
+    X = np.hstack([obs, nxt.astype(np.float64) - obs])
+    scale = X.std(axis=0)
+    Xq = np.hstack([q_obs, q_next.astype(np.float64) - q_obs]) / scale
+    np.testing.assert_allclose(approx.transition_encoder.encode(q_obs, q_next), Xq, rtol=1e-12)
+    restored = TransitionEncoder()
+    restored.load_state_dict(approx.transition_encoder.state_dict())
+    np.testing.assert_array_equal(restored.encode(q_obs, q_next), approx.transition_encoder.encode(q_obs, q_next))
+    r_hat = approx.transition_rewards(q_obs, q_next)
+    if segmenter == "gb":                                # global scope: plain kNN over the transitions
+        dist, idx = NearestNeighbors(n_neighbors=4).fit(X / scale).kneighbors(Xq)
+        np.testing.assert_allclose(r_hat, (reference.weights(dist) * rewards[idx]).sum(1), rtol=1e-10)
+    else:                                                # KMeans' cluster of the query, then its kNN
+        clusters = approx.reward_regressor.labels_
+        for q in range(len(Xq)):
+            members = np.flatnonzero(clusters == approx.reward_regressor.clusterer.predict(Xq[q:q + 1])[0])
+            dist, idx = NearestNeighbors(n_neighbors=4).fit((X / scale)[members]).kneighbors(Xq[q:q + 1])
+            assert r_hat[q] == pytest.approx((reference.weights(dist) * rewards[members][idx]).sum())
+    with pytest.raises(ValueError, match="needs the next states"):
+        ValueApproximator(encoder, reward_lookup="transition").fit(obs, actions, rewards, values)
+    with pytest.raises(RuntimeError, match="fit_transitions"):
+        pair.transition_rewards(q_obs, q_next)
+    with pytest.raises(ValueError, match="unknown reward_lookup 'next'"):
+        ValueApproximator(encoder, reward_lookup="next")
 
 
 def test_kmeans_segmenter_equals_brute_force(encoder):

@@ -81,6 +81,12 @@ def test_the_remaining_settings_are_checked():
         Config(buffer_size=64, batch_size=128)
     with pytest.raises(ConfigError, match="stage2_halt=1.0: must be 0 with segmenter='kmeans'"):
         Config(segmenter="kmeans", stage2_halt=1.0)
+    with pytest.raises(ConfigError, match="stage2_halt=1.0: must be 0 with stage2_bootstrap='critic'"):
+        Config(stage2_bootstrap="critic", stage2_halt=1.0)
+    with pytest.raises(ConfigError, match="ball_values='return': must be 'critic' with stage2_bootstrap"):
+        Config(stage2_bootstrap="critic", ball_values="return")
+    with pytest.raises(ConfigError, match="stage2_guard=3: must be 0 with reward_lookup='transition'"):
+        Config(reward_lookup="transition", stage2_guard=3)
     with pytest.raises(ConfigError, match="segmenter_params.*apply only to segmenter kmeans or dbscan"):
         Config(segmenter_params={"n_clusters": 10})
     assert Config(segmenter="kmeans", segmenter_params={"n_clusters": 10}).segmenter_params == {"n_clusters": 10}

@@ -62,7 +62,10 @@ def finetune_from(checkpoint, **overrides):
 
 @pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True},
                                     {"stage2_guard": 2}, {"stage2_guard": 2, "guard_estimator": "pair"},
-                                    {"stage2_halt": 1.0}])
+                                    {"stage2_halt": 1.0}, {"reward_lookup": "transition"},
+                                    {"stage2_bootstrap": "critic"},
+                                    {"reward_lookup": "transition", "stage2_bootstrap": "critic",
+                                     "refresh_values": True}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -362,6 +365,76 @@ def test_a_halted_rollout_step_ends_the_trace(stage1):
     np.testing.assert_array_equal(v_next, np.where(known[60:], v_all[60:], -1.0))
     np.testing.assert_array_equal(rollout["terminated"], (~known[:30]).astype(np.float32))
     np.testing.assert_array_equal(rollout["episode_end"], (~known[:30]).astype(np.float32))
+
+
+def test_transition_lookup_labels_each_transition_by_what_it_did(stage1):
+    """reward_lookup="transition": r_hat of (s, a, s') is the transitions' segmentation's answer
+    for (s, s' - s), fitted on stage 1's transitions when chosen at stage 2's start; Q_hat (and
+    PPO's V_hat) are the pair lookup's as before."""
+    trainer = Trainer.load(stage1, overrides={"reward_lookup": "transition"})
+    plain = Trainer.load(stage1)
+    data = trainer.dstar.arrays()
+    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    fitted = trainer.approximator.reward_regressor
+    assert fitted is not None and len(fitted._y) == trainer.stage1_size
+    np.testing.assert_array_equal(fitted._y, data["rewards"][:trainer.stage1_size])
+    r_hat = trainer.approximator.transition_rewards(obs, nxt)
+    assert not np.array_equal(r_hat, plain.label_transitions(obs, actions, nxt)[0])
+    if trainer.agent.on_policy:
+        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
+                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        rewards, values = trainer.label_rollout(rollout)
+        np.testing.assert_array_equal(rewards, r_hat.astype(np.float32))
+        for mine, theirs in zip(values, plain.label_rollout(dict(rollout))[1]):
+            np.testing.assert_array_equal(mine, theirs)
+    else:
+        r, q_next = trainer.label_transitions(obs, actions, nxt)
+        np.testing.assert_array_equal(r, r_hat)
+        np.testing.assert_array_equal(q_next, plain.label_transitions(obs, actions, nxt)[1])
+
+
+def test_transition_lookup_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
+    """The transitions' segmentation is saved with the run: resuming mid-stage 2 (where, with
+    refresh_values, D* holds more samples than it was fitted on) labels as before the save."""
+    settings = {"reward_lookup": "transition", "refresh_values": True, "finetune_steps": 300}
+    trainer = Trainer.load(stage1, overrides=settings)
+    trainer.finetune()
+    trainer.stage, trainer.step = "finetune", 250                # as if saved mid-stage 2
+    trainer.save(tmp_path / "mid.pt")
+    resumed = Trainer.load(tmp_path / "mid.pt", overrides={"finetune_steps": 300})
+    data = trainer.dstar.arrays()
+    obs, nxt = data["obs"][-30:], data["next_obs"][-30:]
+    assert len(trainer.approximator.reward_regressor._y) > trainer.stage1_size
+    np.testing.assert_array_equal(resumed.approximator.transition_rewards(obs, nxt),
+                                  trainer.approximator.transition_rewards(obs, nxt))
+    with pytest.raises(ValueError, match="made with reward_lookup='transition'"):
+        Trainer.load(tmp_path / "mid.pt", overrides={"reward_lookup": "pair"})
+
+
+def test_critic_bootstrap_gives_the_agent_r_hat_and_no_next_values(stage1):
+    """stage2_bootstrap="critic": the labels carry r_hat alone; the agent's update gets no next
+    values (None), so its critic's target bootstraps on itself."""
+    from gbrl_adapter.labels import for_stage
+
+    trainer = Trainer.load(stage1, overrides={"stage2_bootstrap": "critic"})
+    plain = Trainer.load(stage1)
+    data = trainer.dstar.arrays()
+    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    if trainer.agent.on_policy:
+        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
+                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        rewards, values = for_stage(True, True, "collect", "critic").rollout(trainer, rollout)
+        assert values is None
+        np.testing.assert_array_equal(rewards, plain.label_rollout(dict(rollout))[0])
+        return
+    r, q_next = trainer.label_transitions(obs, actions, nxt)
+    np.testing.assert_array_equal(r, plain.label_transitions(obs, actions, nxt)[0])
+    assert not q_next.any()
+    batch = {"obs": obs, "actions": actions, "next_obs": nxt, "next_values": np.ones(40, np.float32)}
+    for timing in ("collect", "update"):
+        labels = for_stage(True, False, timing, "critic")
+        assert labels.batch(trainer, dict(batch))[1] is None
+        assert for_stage(True, False, timing, "balls").batch(trainer, dict(batch))[1] is not None
 
 
 def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, monkeypatch):
