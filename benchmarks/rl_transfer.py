@@ -85,7 +85,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
 
 from gbrl_adapter import Config, Trainer, evaluate
-from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, halted_share,
+from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, greedy_lookup, halted_share,
                                       policy_change, policy_lookup, saturated_on_stage1_states,
                                       stage1_states, unseen_actions)
 from gbrl_adapter.plots import _pyplot
@@ -363,6 +363,8 @@ def run_one(pair, row, seed, steps, cache, stage1_cache, stage1_curve=None):
     result["config"] = dataclasses.asdict(trainer.config)
     result["saturated"] = saturated_on_stage1_states(trainer)
     result["complex"] = evaluate(trainer.agent, trainer.complex_id, EPISODES, EVAL_SEED)
+    if row != "scratch":
+        result["greedy_lookup"] = greedy_lookup(trainer, EVAL_SEED)
     if row in PROBES:
         for key, env_id, probe_steps in _probes(trainer, row):
             result[key] = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
@@ -401,6 +403,8 @@ def _complete(path, row, seed, cache, stage1_cache):
     probes run in ``run_one``'s order, so that their exploration noise is the same; where a
     recomputed probe does not reproduce every figure stored for it, the result is left as it
     is. The recomputed diagnostics carry the provenance of the code that computed them."""
+    if row != "scratch":
+        _complete_greedy(path, row, seed, cache, stage1_cache)
     if row not in ("zero-shot", "gbrl"):
         return
     result = json.loads(path.read_text())
@@ -431,6 +435,25 @@ def _complete(path, row, seed, cache, stage1_cache):
             result[key] = {**new, "provenance": _provenance()}
             print(f"{path} {key}: recomputed, {what}", flush=True)
     _write(path, result)
+
+
+def _complete_greedy(path, row, seed, cache, stage1_cache):
+    """Add ``greedy_lookup`` to a stored result that lacks it, from the row's cached final
+    checkpoint (stage 1's for the zero-shot row) when that is the run stored (the same learning
+    curve): greedy episodes, which draw on no generator, so nothing else stored moves."""
+    result = json.loads(path.read_text())
+    run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
+    if "greedy_lookup" in result or not (run_dir / CHECKPOINT).exists():
+        return
+    trainer = Trainer.load(run_dir / CHECKPOINT)
+    if row != "zero-shot" and trainer.stage != "done":
+        return
+    if _curve(run_dir, trainer.complex_id) != result["curve"]:
+        print(f"{path}: the cached run is not the one stored; no greedy_lookup", flush=True)
+        return
+    result["greedy_lookup"] = {**greedy_lookup(trainer, EVAL_SEED), "provenance": _provenance()}
+    _write(path, result)
+    print(f"{path}: greedy_lookup added", flush=True)
 
 
 def _differs(stored, new):
@@ -528,7 +551,7 @@ def report(results, figures, section="rl_transfer"):
         for what, measure in MEASURES:
             lines += _target_lines(rows, measure, f"{what} success")
         lines += (_chain_lines(rows, is_control(pair)) + _diagnostic_lines(rows) + _unseen_lines(rows) + _vae_lines(rows)
-                  + _guard_lines(rows) + _halt_lines(rows) + [""])
+                  + _guard_lines(rows) + _halt_lines(rows) + _greedy_lines(rows) + [""])
         _figure(pair, rows, Path(figures) / f"{section}_{pair}.png")
         lines.append(f"![learning curves]({os.path.relpath(Path(figures), HERE)}/{section}_{pair}.png)\n")
     return "\n".join(lines)
@@ -798,6 +821,26 @@ def _halt_lines(rows):
             out.append(f"\nstage2_halt ({name}), {len(shares)} seeds: {_ms(shares)} of stage 2's (s, a) "
                        "lie outside D*'s support by the final balls (by construction about 1% of "
                        "D*'s own samples do)")
+    return out
+
+
+def _greedy_lines(rows):
+    """What stage 2's labels pay each row's final greedy policy, against the truth."""
+    have = {name: [r["greedy_lookup"] for r in rows[name] if "greedy_lookup" in r] for name in ROWS if name in rows}
+    have = {name: g for name, g in have.items() if g}
+    if not have:
+        return []
+    out = ["", (f"what the labels pay the final greedy policy ({have[next(iter(have))][0]['episodes']} "
+                "greedy episodes in the complex scenario; r_hat as the row's stage 2 labels a transition, "
+                "the zero-shot row's by stage 1's balls): a label return far above the true return is a "
+                "lookup error the policy climbs; stationary: steps with s' = s"), "",
+           ("| row | seeds | success | true return | label return | stationary share | "
+            "true reward when stationary | r_hat when stationary |"),
+           "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, g in have.items():
+        cells = [_ms([x[key] for x in g]) for key in ("success", "true_return", "label_return", "stationary_share",
+                                                      "stationary_reward", "stationary_r_hat")]
+        out.append(f"| {name} | {len(g)} | " + " | ".join(cells) + " |")
     return out
 
 

@@ -3,8 +3,9 @@ the policy moved. They read the true reward of a probe environment, for diagnosi
 they compute flows back into training.
 
 ``diagnose`` scores r_hat against the true reward and Q_hat against Monte-Carlo returns and the
-critic's Q, per scope; ``unseen_actions`` does so on uniform random actions, ``policy_change``
-and ``saturated_on_stage1_states`` measure the greedy policy on stage 1's states.
+critic's Q, per scope; ``unseen_actions`` does so on uniform random actions, ``greedy_lookup`` on the greedy policy's
+own episodes, ``policy_change`` and ``saturated_on_stage1_states`` measure the greedy policy on
+stage 1's states.
 """
 
 import copy
@@ -16,6 +17,7 @@ from granular_ball.cluster import SCOPES
 from granular_ball.regression import similarity_weights
 
 from .buffers import discounted_returns
+from .guard import greedy_episode
 from .scenarios import make_env, to_env_action
 
 PROBE_STEPS = 3000   # steps of a probe: some episodes' worth in every built-in scenario
@@ -165,6 +167,32 @@ def support_share(trainer, obs, actions):
     quantile's), by construction."""
     *_, known = trainer.label(obs, actions, return_known=True)
     return float(known.mean())
+
+
+GREEDY_EPISODES = 10   # greedy_lookup's episodes
+
+
+def greedy_lookup(trainer, seed, env_id=None, episodes=GREEDY_EPISODES):
+    """What stage 2's labels pay the greedy policy, against the truth: ``episodes`` greedy
+    episodes in ``env_id`` (default: the complex scenario; episode e from ``reset(seed + e)``),
+    their mean true return and mean return by r_hat as stage 2 labels each transition
+    (``Trainer.transition_r_hat``), their success, the share of steps that change nothing
+    (s' = s, a stall), and on those steps the mean true reward and mean r_hat. A policy that
+    climbs a lookup error shows a label return far above the true one."""
+    env = make_env(env_id or trainer.complex_id)
+    played = [greedy_episode(trainer.agent, env, seed + episode) for episode in range(episodes)]
+    env.close()
+    obs, nxt = (np.concatenate([p[key] for p in played]) for key in ("obs", "next_obs"))
+    actions = np.concatenate([np.asarray(p["actions"], np.float32).reshape(p["length"], -1) for p in played])
+    rewards = np.concatenate([p["rewards"] for p in played])
+    r_hat = np.asarray(trainer.transition_r_hat(obs, actions, nxt), np.float64)
+    success = [p["success"] for p in played]
+    still = (obs == nxt).all(axis=1)
+    return {"episodes": episodes, "success": float(np.mean(success)),
+            "true_return": float(rewards.sum() / episodes), "label_return": float(r_hat.sum() / episodes),
+            "stationary_share": float(still.mean()),
+            "stationary_reward": float(rewards[still].mean()) if still.any() else float("nan"),
+            "stationary_r_hat": float(r_hat[still].mean()) if still.any() else float("nan")}
 
 
 def policy_change(trainer, before):

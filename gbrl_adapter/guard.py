@@ -23,21 +23,24 @@ from .scenarios import to_env_action
 
 
 def greedy_episode(agent, env, seed):
-    """One greedy episode from ``env.reset(seed)``: its observations, actions, summed env reward,
-    length and success (``info["success"]``, or termination with a positive reward)."""
+    """One greedy episode from ``env.reset(seed)``: its observations, actions, next
+    observations and env rewards per step, summed env reward, length and success
+    (``info["success"]``, or termination with a positive reward)."""
     obs, _ = env.reset(seed=seed)
-    observations, actions = [], []
-    total, done, success = 0.0, False, False
+    observations, actions, next_obs, rewards = [], [], [], []
+    done, success = False, False
     while not done:
         action = agent.act(obs)
         observations.append(obs)
         actions.append(action)
         obs, reward, terminated, truncated, info = env.step(to_env_action(action, env))
-        total += float(reward)
+        next_obs.append(obs)
+        rewards.append(float(reward))
         success = success or bool(info.get("success", terminated and reward > 0))
         done = terminated or truncated
     return {"obs": np.asarray(observations, dtype=np.float32), "actions": np.asarray(actions),
-            "return": total, "length": len(actions), "success": success}
+            "next_obs": np.asarray(next_obs, dtype=np.float32), "rewards": np.asarray(rewards),
+            "return": float(sum(rewards)), "length": len(actions), "success": success}
 
 
 class PolicyGuard:

@@ -226,14 +226,14 @@ class Trainer:
         data = self.dstar.arrays()
         if self.labelled < self.dstar.size:
             new = slice(self.labelled, self.dstar.size)
-            r_hat, _ = self.label(data["obs"][new], data["actions"][new])
-            data["rewards"][new] = self._rewards(data["obs"][new], data["next_obs"][new], r_hat)
+            data["rewards"][new] = self.transition_r_hat(data["obs"][new], data["actions"][new],
+                                                        data["next_obs"][new])
             self.labelled = self.dstar.size
 
-    def _rewards(self, obs, next_obs, r_hat, actions=None):
-        """r_hat of the transitions (s, s'): ``r_hat`` looked up on their pairs (or, when it is
-        None, looked up now on ``actions``), or with ``reward_lookup="transition"`` looked up on
-        the transitions themselves."""
+    def transition_r_hat(self, obs, actions, next_obs, r_hat=None):
+        """r_hat of transitions (s, a, s') as stage 2 labels them: looked up on their pairs
+        (``r_hat``, when the caller has it), or with ``reward_lookup="transition"`` on the
+        transitions themselves."""
         if self.config.reward_lookup == "transition":
             return self.approximator.transition_rewards(obs, next_obs)
         return self.label(obs, actions)[0] if r_hat is None else r_hat
@@ -418,12 +418,12 @@ class Trainer:
         ``stage2_bootstrap="critic"`` r_hat alone (the Q_hat returned are zeros, not used)."""
         n = len(obs)
         if self.config.stage2_bootstrap == "critic":     # r_hat alone: the critic bootstraps
-            return self._rewards(obs, next_obs, None, actions), np.zeros(n)
+            return self.transition_r_hat(obs, actions, next_obs), np.zeros(n)
         nxt = self.agent.target_actions(next_obs).reshape(n, -1)
         r_hat, q_hat, known = self._known(np.concatenate([obs, next_obs]), np.concatenate([actions, nxt]))
         halt = -self.config.stage2_halt
         q_next = np.where(known[n:], q_hat[n:], halt)
-        r_hat = self._rewards(obs, next_obs, r_hat[:n])
+        r_hat = self.transition_r_hat(obs, actions, next_obs, r_hat[:n])
         return np.where(known[:n], r_hat, halt), np.where(known[:n], q_next, 0.0)
 
     def _known(self, obs, actions):
@@ -508,7 +508,7 @@ class Trainer:
         ``stage2_bootstrap="critic"``, r_hat alone and None (the returns bootstrap on the critic)."""
         obs, nxt = rollout["obs"], rollout["next_obs"]
         if self.config.stage2_bootstrap == "critic":     # r_hat alone: the critic bootstraps
-            return self._rewards(obs, nxt, None, rollout["actions"]).astype(np.float32), None
+            return self.transition_r_hat(obs, rollout["actions"], nxt).astype(np.float32), None
         n, actor = len(obs), self.agent.target_actions
         r_hat, v_hat, known = self._known(np.concatenate([obs, obs, nxt]),
                                           np.concatenate([rollout["actions"], actor(obs), actor(nxt)]))
@@ -516,7 +516,7 @@ class Trainer:
         v_hat = np.where(known, v_hat, halt)
         halted = ~known[:n]                      # the trace ends at a halt, as at a terminal state
         rollout["terminated"][halted] = rollout["episode_end"][halted] = 1.0
-        r_hat = self._rewards(obs, nxt, r_hat[:n])
+        r_hat = self.transition_r_hat(obs, rollout["actions"], nxt, r_hat[:n])
         return np.where(halted, halt, r_hat).astype(np.float32), (v_hat[n:2 * n], v_hat[2 * n:])
 
     # -- checkpoints ----------------------------------------------------------------------

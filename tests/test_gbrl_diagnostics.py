@@ -5,7 +5,8 @@ import pytest
 
 pytest.importorskip("torch")
 from gbrl_adapter import Trainer
-from gbrl_adapter.diagnostics import (diagnose, episode_limit, exact_horizon, knn_over_observations,
+from gbrl_adapter.diagnostics import (diagnose, episode_limit, exact_horizon, greedy_lookup,
+                                      knn_over_observations,
                                       policy_change, probe, r2, saturated_on_stage1_states,
                                       stage1_states, support_share, unseen_actions)
 from granular_ball.regression import similarity_weights
@@ -81,3 +82,30 @@ def test_the_policy_measures_on_stage1_states(trainer):
     assert policy_change(trainer, before + 0.5) == pytest.approx(0.5, rel=1e-6)
     assert 0.0 <= saturated_on_stage1_states(trainer) <= 1.0
     assert episode_limit("GridMaze-Small-v0") > 0
+
+
+def test_greedy_lookup_scores_the_greedy_episodes_by_the_truth_and_the_labels(trainer, monkeypatch):
+    """The true return and success are evaluate()'s on the same seeds; the label return sums
+    r_hat as stage 2 labels each transition; a policy that never moves is stationary throughout."""
+    from gbrl_adapter.guard import greedy_episode
+    from gbrl_adapter.scenarios import make_env
+    from gbrl_adapter.training import evaluate
+
+    found = greedy_lookup(trainer, 70, episodes=4)
+    truth = evaluate(trainer.agent, trainer.complex_id, 4, 70)
+    assert found["success"] == truth["success"]
+    assert found["true_return"] == pytest.approx(truth["return"], rel=1e-12)
+    env = make_env(trainer.complex_id)
+    label = 0.0
+    for e in range(4):
+        played = greedy_episode(trainer.agent, env, 70 + e)
+        assert played["return"] == sum(played["rewards"]) and len(played["next_obs"]) == played["length"]
+        r_hat, _ = trainer.label(played["obs"], played["actions"])
+        label += float(np.sum(r_hat))
+    assert found["label_return"] == pytest.approx(label / 4, rel=1e-9)
+    assert 0.0 <= found["stationary_share"] <= 1.0
+    monkeypatch.setattr(trainer.agent, "act", lambda obs, explore=False: np.zeros(2, np.float32))
+    still = greedy_lookup(trainer, 70, episodes=2)
+    assert still["stationary_share"] == 1.0 and still["success"] == 0.0
+    assert still["stationary_reward"] == pytest.approx(-0.01)     # GridMaze's step cost, no progress
+    assert np.isfinite(still["stationary_r_hat"])
