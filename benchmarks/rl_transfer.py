@@ -163,14 +163,17 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
                         {"reward_lookup": "transition"}),
     "gbrl-critic": ("variant: stage2_bootstrap=critic (the critic's target on itself, r_hat alone)",
                     {"stage2_bootstrap": "critic"}),
-    **{name: (label, {"reward_lookup": "transition", "stage2_bootstrap": "critic", **settings})
+    **{f"{name}{suffix}": (f"{label}{what}", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
+                                              **settings, **penalty})
+       for suffix, what, penalty in (("-tc", ", transition r_hat, critic bootstrap", {}),
+                                     ("-tcp", ", transition r_hat - its spread (MOPO, lambda 1), "
+                                              "critic bootstrap", {"reward_penalty": 1.0}))
        for name, label, settings in (
-           ("gbrl-tc", "GBRL, transition r_hat and critic bootstrap (both variants)", {}),
-           ("knn-tc", "ablation of it: plain kNN, no balls (scope=global)", {"scope": "global"}),
-           ("kmeans-tc", "ablation of it: KMeans (k = 10) instead of the balls",
+           ("gbrl", "GBRL", {}),
+           ("knn", "ablation: plain kNN, no balls (scope=global)", {"scope": "global"}),
+           ("kmeans", "ablation: KMeans (k = 10) instead of the balls",
             {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
-           ("dbscan-tc", "ablation of it: DBSCAN (k-distance eps) instead of the balls",
-            {"segmenter": "dbscan"}))},
+           ("dbscan", "ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}))},
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -559,10 +562,14 @@ def report(results, figures, section="rl_transfer"):
 
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
 RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
-VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc")
+VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc", "gbrl-tcp")
 # the stage 2s whose targets the report checks: (row, its ablations, the rows it is compared with)
 METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
-           ("gbrl-tc", ("knn-tc", "kmeans-tc", "dbscan-tc"), ("gbrl", "gbrl-transition", "gbrl-critic")))
+           ("gbrl-tc", tuple(f"{a}-tc" for a in ABLATIONS), ("gbrl", "gbrl-transition", "gbrl-critic")),
+           ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")))
+# the positive controls' headline: GBRL's variants beside it (row, column)
+CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
+                    ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"))
 
 
 def _targets(rows, measure, method=METHODS[0]):
@@ -635,11 +642,10 @@ def _headline_lines(by_pair):
     """The positive controls' checks, then the issue's three targets, one line per pair, budget
     and measure of success, each pair marked with or without headroom."""
     out = ["### headline: the positive controls (one scenario in both stages)", "",
-           ("| pair_budget | seeds | stage 1 | GBRL | GBRL, the paper's stage 2 | GBRL, stage2_halt=1 | "
-            "GBRL, transition r_hat and critic bootstrap | "
+           ("| pair_budget | seeds | stage 1 | GBRL | " + " | ".join(c for _, c in CONTROL_VARIANTS) + " | "
             "with reward | with reward - stage 1 (headroom > spread) | GBRL - stage 1 (target >= 0) | "
             "GBRL / stage 1 | GBRL / with reward |"),
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---:|---:|---:|" + "---:|" * len(CONTROL_VARIANTS) + "---:|---:|---:|---:|---:|"]
     tests = ["", "### headline: the targets, per pair, budget and stage 2", "",
              ("| pair_budget | stage 2 | success | seeds | headroom | zero-shot | stage 2's row | with reward | "
               f"row / with reward (target >= {RATIO_TARGET:.2f}) | row - zero-shot (target > spread) | row - best "
@@ -654,8 +660,8 @@ def _headline_lines(by_pair):
         if is_control(tag):
             if what == "final":      # a short stage 1 has too few evaluations for the other
                 z, g, w = t["means"]
-                paper, halt, tc = (_variant(t, name) for name in ("gbrl-paper", "gbrl-halt", "gbrl-tc"))
-                out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {paper} | {halt} | {tc} | {w:.2f} | "
+                variants = " | ".join(_variant(t, name) for name, _ in CONTROL_VARIANTS)
+                out.append(f"| {tag} | {t['seeds']} | {z:.2f} | {g:.2f} | {variants} | {w:.2f} | "
                            f"{headroom} | {t['gain']:+.2f} | {g / z if z > 0 else float('nan'):.2f} | "
                            f"{t['ratio']:.2f} |")
             continue
@@ -674,8 +680,8 @@ def _headline_lines(by_pair):
                  f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
                  "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
                  "larger sd of the row and zero-shot; the ablations and stage2_halt=1 over the seeds each shares "
-                 "with the row; gbrl-tc: reward_lookup=transition and stage2_bootstrap=critic, its "
-                 "ablations (knn-tc, kmeans-tc, dbscan-tc) with the same two settings\n")
+                 "with the row; gbrl-tc: reward_lookup=transition and stage2_bootstrap=critic, gbrl-tcp: "
+                 "the same and reward_penalty=1, their ablations (knn-tc, ...) with the same settings\n")
     out.append(f"\nsuccess of the final {EPISODES} greedy episodes, means over the seeds the rows share "
                "(the paper's stage 2 and stage2_halt=1 over those they share with GBRL)")
     return (out if len(out) > 5 else []) + tests

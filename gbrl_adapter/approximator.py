@@ -153,9 +153,12 @@ class SegmentRegressor:
         labels = self._core_labels[idx[:, 0]]
         return np.where(dist[:, 0] <= self.clusterer.eps, labels, -1)
 
-    def predict(self, Z):
+    def predict(self, Z, return_std=False):
+        """Eq. 15 within each query's cluster; with ``return_std`` also the weighted spread of
+        the neighbours' targets (``GranularBallRegressor.predict``'s)."""
         labels = self._assign(Z)
         out = np.zeros((len(Z),) + self._y.shape[1:])
+        spread = np.zeros_like(out)
         for c in np.unique(labels):
             rows = np.flatnonzero(labels == c)
             if c < 0:
@@ -165,8 +168,12 @@ class SegmentRegressor:
             k = min(self.n_neighbors, len(members))
             dist, idx = index.kneighbors(Z[rows], n_neighbors=k)
             weights = similarity_weights(dist)
-            out[rows] = np.einsum("qk,qk...->q...", weights, self._y[members[idx]])
-        return out
+            targets = self._y[members[idx]]
+            out[rows] = np.einsum("qk,qk...->q...", weights, targets)
+            if return_std:
+                deviation = targets - out[rows][:, None]
+                spread[rows] = np.sqrt(np.einsum("qk,qk...->q...", weights, deviation ** 2))
+        return (out, spread) if return_std else out
 
 
 class ValueApproximator:
@@ -224,14 +231,15 @@ class ValueApproximator:
             self.transition_encoder.encode(obs, next_obs), np.asarray(rewards, dtype=np.float64))
         return self
 
-    def transition_rewards(self, obs, next_obs):
-        """r_hat of observed transitions (Eq. 15 over D*'s transitions, ``fit_transitions``)."""
+    def transition_rewards(self, obs, next_obs, return_std=False):
+        """r_hat of observed transitions (Eq. 15 over D*'s transitions, ``fit_transitions``);
+        with ``return_std`` also the spread of the neighbours' rewards about it."""
         if self.reward_regressor is None:
             raise RuntimeError("the transitions of D* have not been segmented (fit_transitions)")
         X = self.transition_encoder.encode(obs, next_obs)
         if self.segmenter == "gb":
-            return self.reward_regressor.predict(X, check_input=False)
-        return self.reward_regressor.predict(X)
+            return self.reward_regressor.predict(X, check_input=False, return_std=return_std)
+        return self.reward_regressor.predict(X, return_std=return_std)
 
     @property
     def n_segments(self):
@@ -240,21 +248,29 @@ class ValueApproximator:
             return self.regressor.clusterer_.balls_.n_balls
         return len(self.regressor._members)
 
-    def predict(self, obs, actions, return_known=False):
+    def predict(self, obs, actions, return_known=False, return_std=False):
         """(r_hat, Q_hat) for a batch of pairs (Eq. 15), each of shape (n,); with
         ``return_known`` also whether each pair lies within D*'s support: its mean distance to
-        its k neighbours in z at most ``support_radius`` (segmenter "gb" only)."""
+        its k neighbours in z at most ``support_radius`` (segmenter "gb" only); with
+        ``return_std`` last the spread of the neighbours' rewards about r_hat."""
         if self.regressor is None:
             raise RuntimeError("the approximator has not been fitted on D* yet")
+        if return_known and self.segmenter != "gb":
+            raise ValueError(f"the support of D* is measured with the balls (segmenter 'gb'), "
+                             f"not {self.segmenter!r}")
         Z = self.encoder.encode(obs, actions)          # C-contiguous float64, the fitted width
+        if self.segmenter == "gb":
+            found = self.regressor.predict(Z, check_input=False, return_std=return_std,
+                                           return_distance=return_known)
+        else:
+            found = self.regressor.predict(Z, return_std=return_std)
+        y, *extra = found if isinstance(found, tuple) else (found,)
+        out = [y[:, 0], y[:, 1]]
         if return_known:
-            if self.segmenter != "gb":
-                raise ValueError(f"the support of D* is measured with the balls (segmenter 'gb'), "
-                                 f"not {self.segmenter!r}")
-            y, distance = self.regressor.predict(Z, check_input=False, return_distance=True)
-            return y[:, 0], y[:, 1], distance <= self.support_radius
-        y = self.regressor.predict(Z, check_input=False) if self.segmenter == "gb" else self.regressor.predict(Z)
-        return y[:, 0], y[:, 1]
+            out.append(extra[-1] <= self.support_radius)
+        if return_std:
+            out.append(extra[0][:, 0])
+        return tuple(out)
 
     @property
     def support_radius(self):

@@ -80,6 +80,8 @@ HELP = {
                      "or transition (the observed (s, s' - s), a second segmentation of D*)",
     "stage2_bootstrap": "stage 2 (reward-free): what the critic's target bootstraps on: balls (Q_hat, "
                         "Eq. 3) or critic (the critic itself; the balls give r_hat alone)",
+    "reward_penalty": "stage 2 (reward-free): lambda of MOPO's pessimism, r_hat minus lambda times the "
+                      "spread of its k neighbours' rewards (0: off, the paper's)",
     "guard_estimator": "what scores the guard's episodes: stage1 (a frozen copy of stage 1's VAE and "
                        "balls) or pair (balls on stage 1's samples over (s, a) itself, no VAE)",
     "ball_values": "Eq. 15's value of a stage 1 sample: critic (its Q(s, a), the paper) or return (the "

@@ -28,7 +28,7 @@ AT_LEAST = {  # integer settings: the smallest allowed value
     "min_capacity": 1, "ball_split_iterations": 0, "n_neighbors": 1, "rebuild_every": 1,
     "stage2_guard": 0}
 NON_NEGATIVE = ("exploration_noise", "preact_penalty", "preact_limit", "kl_weight", "beta",
-                "stage2_anchor", "stage2_halt")
+                "stage2_anchor", "stage2_halt", "reward_penalty")
 POSITIVE = ("vae_lr", "actor_lr", "critic_lr")    # the last two may be None: the algorithm's own
 FLAGS = ("finetune_reward", "vanilla_vae", "conditional_decoder", "scale_delta", "refresh_values")
 
@@ -113,6 +113,9 @@ class Config:
     # itself instead of Q_hat ("balls", "pair": the paper's)
     reward_lookup: str = "pair"
     stage2_bootstrap: str = "balls"
+    # stage 2's r_hat minus this times the spread of its neighbours' rewards (MOPO's pessimism,
+    # a departure from the paper; 0: off)
+    reward_penalty: float = 0.0
     segmenter_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -162,6 +165,10 @@ class Config:
             raise ConfigError("ball_values", self.ball_values,
                               "must be 'critic' with stage2_bootstrap='critic': the balls' values "
                               "are not read by stage 2's targets then")
+        if self.reward_penalty > 0.0 and self.stage2_guard > 0:
+            raise ConfigError("stage2_guard", self.stage2_guard,
+                              "must be 0 with reward_penalty > 0: the guard scores with the balls' "
+                              "r_hat, not stage 2's penalised one")
         if self.reward_lookup == "transition" and self.stage2_guard > 0:
             raise ConfigError("stage2_guard", self.stage2_guard,
                               "must be 0 with reward_lookup='transition': the guard scores greedy "

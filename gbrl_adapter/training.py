@@ -233,10 +233,21 @@ class Trainer:
     def transition_r_hat(self, obs, actions, next_obs, r_hat=None):
         """r_hat of transitions (s, a, s') as stage 2 labels them: looked up on their pairs
         (``r_hat``, when the caller has it), or with ``reward_lookup="transition"`` on the
-        transitions themselves."""
+        transitions themselves; with ``reward_penalty`` = lambda > 0, MOPO's pessimism (Yu et
+        al., 2020): minus lambda times the spread of the neighbours' rewards, the lookup's
+        uncertainty, so that a policy gains nothing from pairs the neighbours disagree on."""
+        penalty = self.config.reward_penalty
         if self.config.reward_lookup == "transition":
-            return self.approximator.transition_rewards(obs, next_obs)
-        return self.label(obs, actions)[0] if r_hat is None else r_hat
+            found = self.approximator.transition_rewards(obs, next_obs, return_std=penalty > 0)
+        elif r_hat is None or penalty > 0:
+            found = self.approximator.predict(obs, self.vae_actions(actions), return_std=penalty > 0)
+            found = (found[0], found[2]) if penalty > 0 else found[0]
+        else:
+            return r_hat
+        if penalty == 0.0:
+            return found
+        r_hat, spread = found
+        return r_hat - penalty * spread
 
     def fit_transitions(self, n):
         """``reward_lookup="transition"``: segment D*'s first ``n`` transitions with their rewards."""
@@ -624,7 +635,7 @@ BUDGET_KEYS = {"pretrain_steps", "finetune_steps", "eval_every", "eval_episodes"
                "checkpoint_every", "device", "threads", "finetune_reward", "rebuild_every",
                "value_timing", "refresh_values"}
 FRESH_STAGE2_KEYS = {"stage2_anchor", "stage2_guard", "guard_estimator", "stage2_halt",
-                     "reward_lookup", "stage2_bootstrap"}   # set when stage 2 starts: changeable only before then
+                     "reward_lookup", "stage2_bootstrap", "reward_penalty"}   # set when stage 2 starts: changeable only before then
 SEGMENTATION_KEYS = {"segmenter", "segmenter_params", "scope", "n_neighbors", "min_capacity",
                      "ball_capacity_mode", "ball_merge", "ball_split_iterations", "ball_values"}
 VAE_KEYS = {"representation", "latent_dim", "vae_hidden", "vae_lr", "kl_weight", "beta",

@@ -112,7 +112,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self._y = np.asarray(y, dtype=np.float64)
         return self
 
-    def predict(self, X, check_input=True, return_distance=False):
+    def predict(self, X, check_input=True, return_std=False, return_distance=False):
         """Eq. 15: the weighted mean of the targets of each query's k neighbours.
 
         Parameters
@@ -121,6 +121,9 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         check_input : bool, default=True
             False skips the validation of ``X`` (as in scikit-learn's trees), for a caller in a
             hot loop that already holds a C-contiguous float64 array of the fitted width.
+        return_std : bool, default=False
+            Also return the spread of the k neighbours' targets about the prediction, with
+            the same weights: sqrt(sum_i W_i (y_i - y_hat)^2), 0 where they agree.
         return_distance : bool, default=False
             Also return each query's mean distance to those k neighbours: how far the query
             lies from the training rows its prediction comes from.
@@ -128,6 +131,8 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         Returns
         -------
         y : ndarray of shape (n_queries,) or (n_queries, n_outputs)
+        std : ndarray of the shape of ``y``
+            Only when ``return_std`` is True.
         distance : ndarray of shape (n_queries,)
             Only when ``return_distance`` is True, in ``X``'s units.
         """
@@ -143,6 +148,11 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
             y = np.einsum("qk,qk->q", weights, self._y[idx])
         else:
             y = np.einsum("qk,qko->qo", weights, self._y[idx])
+        out = [y]
+        if return_std:
+            deviation = self._y[idx] - (y[:, None] if self._y.ndim == 1 else y[:, None, :])
+            spread = np.einsum("qk,qk...->q...", weights, deviation ** 2)
+            out.append(np.sqrt(np.maximum(spread, 0.0)))
         if return_distance:
-            return y, np.ldexp(dist.mean(axis=1), -self.clusterer_.scale_exponent_)
-        return y
+            out.append(np.ldexp(dist.mean(axis=1), -self.clusterer_.scale_exponent_))
+        return out[0] if len(out) == 1 else tuple(out)

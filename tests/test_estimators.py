@@ -113,6 +113,28 @@ def test_regressor_distance_is_the_mean_distance_of_its_neighbours(scope):
     assert reg.clusterer_.scale_exponent_ != 0
 
 
+@pytest.mark.parametrize("targets", [1, 2])
+def test_regressor_std_is_the_weighted_spread_of_its_neighbours_targets(targets):
+    """return_std: sqrt(sum_i W_i (y_i - y_hat)^2) over the query's k neighbours, Eq. 1's W;
+    0 (to rounding) where the neighbours agree; the mean and distance unchanged beside it."""
+    rng = np.random.default_rng(8)
+    X, Q = rng.normal(size=(400, 3)), rng.normal(size=(60, 3))
+    Y = rng.normal(size=(400, targets)) if targets > 1 else X[:, 0] ** 2
+    reg = GranularBallRegressor(n_neighbors=5, scope="ball").fit(X, Y)
+    y, std, distance = reg.predict(Q, return_std=True, return_distance=True)
+    dist, idx = reg.clusterer_.kneighbors(Q, n_neighbors=5, scope="ball")
+    w = 1.0 - dist / dist.sum(axis=1, keepdims=True)
+    w /= w.sum(axis=1, keepdims=True)                             # Eq. 1, written out
+    Yn = Y[idx] if targets > 1 else Y[idx][..., None]
+    mean = (w[..., None] * Yn).sum(axis=1)
+    spread = np.sqrt((w[..., None] * (Yn - mean[:, None]) ** 2).sum(axis=1))
+    np.testing.assert_allclose(std, spread if targets > 1 else spread[:, 0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(y, reg.predict(Q))
+    np.testing.assert_array_equal(distance, reg.predict(Q, return_distance=True)[1])
+    flat = GranularBallRegressor(n_neighbors=5).fit(X, np.full(400, 3.0))
+    np.testing.assert_allclose(flat.predict(Q, return_std=True)[1], 0.0, atol=1e-12)
+
+
 def test_float32_stays_float32_without_a_float64_copy():
     X = np.random.default_rng(5).normal(size=(500, 4)).astype(np.float32)
     gbc = GranularBallClustering().fit(X)

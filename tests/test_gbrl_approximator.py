@@ -124,6 +124,15 @@ def test_transition_rewards_are_eq15_over_the_scaled_transitions(encoder, segmen
             members = np.flatnonzero(clusters == approx.reward_regressor.clusterer.predict(Xq[q:q + 1])[0])
             dist, idx = NearestNeighbors(n_neighbors=4).fit((X / scale)[members]).kneighbors(Xq[q:q + 1])
             assert r_hat[q] == pytest.approx((reference.weights(dist) * rewards[members][idx]).sum())
+    r_again, spread = approx.transition_rewards(q_obs, q_next, return_std=True)
+    np.testing.assert_array_equal(r_again, r_hat)
+    r_pair, q_pair, pair_spread = pair.predict(q_obs, q_actions, return_std=True)
+    np.testing.assert_array_equal(np.stack([r_pair, q_pair]), np.stack(pair.predict(q_obs, q_actions)))
+    assert (spread >= 0).all() and (pair_spread >= 0).all() and spread.max() > 0
+    if segmenter == "gb":                                # the weighted spread of the same neighbours
+        w = reference.weights(dist)
+        expected = np.sqrt((w * (rewards[idx] - r_hat[:, None]) ** 2).sum(1))
+        np.testing.assert_allclose(spread, expected, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="needs the next states"):
         ValueApproximator(encoder, reward_lookup="transition").fit(obs, actions, rewards, values)
     with pytest.raises(RuntimeError, match="fit_transitions"):

@@ -65,7 +65,7 @@ def finetune_from(checkpoint, **overrides):
                                     {"stage2_halt": 1.0}, {"reward_lookup": "transition"},
                                     {"stage2_bootstrap": "critic"},
                                     {"reward_lookup": "transition", "stage2_bootstrap": "critic",
-                                     "refresh_values": True}])
+                                     "refresh_values": True, "reward_penalty": 1.0}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -435,6 +435,32 @@ def test_critic_bootstrap_gives_the_agent_r_hat_and_no_next_values(stage1):
         labels = for_stage(True, False, timing, "critic")
         assert labels.batch(trainer, dict(batch))[1] is None
         assert for_stage(True, False, timing, "balls").batch(trainer, dict(batch))[1] is not None
+
+
+@pytest.mark.parametrize("lookup", ["pair", "transition"])
+def test_reward_penalty_takes_lambda_times_the_neighbours_spread_off_r_hat(stage1, lookup):
+    """reward_penalty (MOPO): stage 2's r_hat is the lookup's minus lambda times the spread of
+    the neighbours' rewards, on either lookup and with either bootstrap; 0 leaves it as it was."""
+    settings = {"reward_lookup": lookup}
+    plain = Trainer.load(stage1, overrides=settings)
+    trainer = Trainer.load(stage1, overrides={**settings, "reward_penalty": 0.5})
+    data = trainer.dstar.arrays()
+    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    if lookup == "transition":
+        r_hat, spread = trainer.approximator.transition_rewards(obs, nxt, return_std=True)
+    else:
+        r_hat, _, spread = trainer.approximator.predict(obs, trainer.vae_actions(actions), return_std=True)
+    assert spread.max() > 0
+    np.testing.assert_array_equal(trainer.transition_r_hat(obs, actions, nxt), r_hat - 0.5 * spread)
+    np.testing.assert_array_equal(plain.transition_r_hat(obs, actions, nxt), r_hat)
+    if not trainer.agent.on_policy:
+        np.testing.assert_array_equal(trainer.label_transitions(obs, actions, nxt)[0], r_hat - 0.5 * spread)
+        np.testing.assert_array_equal(trainer.label_transitions(obs, actions, nxt)[1],
+                                      plain.label_transitions(obs, actions, nxt)[1])
+    else:
+        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
+                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        np.testing.assert_array_equal(trainer.label_rollout(rollout)[0], (r_hat - 0.5 * spread).astype(np.float32))
 
 
 def test_the_checkpoint_before_the_ball_build_holds_the_last_update(tmp_path, monkeypatch):
