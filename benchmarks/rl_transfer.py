@@ -28,6 +28,12 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
                 the dynamics head; their results add the diagnostics of their stage 1 balls
     obs-balls   ablation without the VAE: the balls segment the observation s itself (the
                 diagnostics' "kNN over s" reference, with the balls), stage 1 by ``Trainer.with_vae``
+    gbrl-halt, knn-halt    stage2_halt=1 (MOReL's pessimism on the balls' support), with the
+                balls and with a plain kNN
+    gbrl-transition, gbrl-critic   reward_lookup="transition" (r_hat on the observed (s, s' - s));
+                stage2_bootstrap="critic" (the critic's target on itself, the balls give r_hat)
+    gbrl-tc, gbrl-tcp      both of those; and with reward_penalty=1 (MOPO's pessimism), each with
+                its knn-, kmeans- and dbscan- ablations; the report checks their targets too
 
 The positive controls (``CONTROLS``) run both stages in one scenario, so that the balls label
 the scenario their samples came from: "control" stops stage 1 while the reward still improves
@@ -46,7 +52,9 @@ return is the value a critic estimates (the episode terminated, or its time limi
 enough away). The zero-shot row adds a long probe of each scenario (30 episodes: 3000 steps are
 under 4 of PointMaze Large's episodes, too few to meet its sparse reward), where the balls' Q_hat
 and stage 1's critic are both scored against the true returns; the gbrl row one of the complex
-scenario, which scores the critic that stage 2 trained. Stored results are skipped (a
+scenario, which scores the critic that stage 2 trained. Every row but scratch stores
+``greedy_lookup``: what stage 2's labels pay the final greedy policy against its true return.
+Stored results are skipped (a
 zero-shot or gbrl result with older diagnostics gets them recomputed from its cached checkpoint,
 when that is the run stored), so the grid completes across sessions; the
 tables and figures are built from the stored files alone. Beside each row's final evaluation
@@ -837,8 +845,9 @@ def _greedy_lines(rows):
     if not have:
         return []
     out = ["", (f"what the labels pay the final greedy policy ({have[next(iter(have))][0]['episodes']} "
-                "greedy episodes in the complex scenario; r_hat as the row's stage 2 labels a transition, "
-                "the zero-shot row's by stage 1's balls): a label return far above the true return is a "
+                "greedy episodes in the complex scenario; r_hat as the row's stage 2 labels a transition: "
+                "its lookup, penalty and halt, by the row's final balls; the zero-shot and with-reward rows "
+                "by stage 1's balls, which label nothing there): a label return far above the true return is a "
                 "lookup error the policy climbs; stationary: steps with s' = s"), "",
            ("| row | seeds | success | true return | label return | stationary share | "
             "true reward when stationary | r_hat when stationary |"),

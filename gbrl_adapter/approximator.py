@@ -213,13 +213,14 @@ class ValueApproximator:
 
     def fit(self, obs, actions, rewards, values, next_obs=None):
         """Encode D*, build the segmentation (the balls, Eq. 10-14) and keep r and Q per sample;
-        with ``reward_lookup="transition"`` also ``fit_transitions`` on ``next_obs``."""
+        with ``reward_lookup="transition"`` also ``fit_transitions`` on ``next_obs`` (None: the
+        transitions' segmentation already fitted is kept)."""
+        if self.reward_lookup == "transition" and next_obs is None and self.reward_regressor is None:
+            raise ValueError("reward_lookup='transition' needs the next states of D*'s samples")
         Z = self.encoder.encode(obs, actions)
         y = np.column_stack([rewards, values]).astype(np.float64)
         self.regressor = self._segmentation().fit(Z, y)       # in place only once fitted
-        if self.reward_lookup == "transition":
-            if next_obs is None:
-                raise ValueError("reward_lookup='transition' needs the next states of D*'s samples")
+        if self.reward_lookup == "transition" and next_obs is not None:
             self.fit_transitions(obs, next_obs, rewards)
         return self
 

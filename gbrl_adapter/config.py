@@ -165,6 +165,10 @@ class Config:
             raise ConfigError("ball_values", self.ball_values,
                               "must be 'critic' with stage2_bootstrap='critic': the balls' values "
                               "are not read by stage 2's targets then")
+        if self.reward_penalty > 0.0 and self.refresh_values:
+            raise ConfigError("refresh_values", self.refresh_values,
+                              "must be false with reward_penalty > 0: stage 2's samples would enter "
+                              "the balls with a penalised r_hat, penalised again at each lookup")
         if self.reward_penalty > 0.0 and self.stage2_guard > 0:
             raise ConfigError("stage2_guard", self.stage2_guard,
                               "must be 0 with reward_penalty > 0: the guard scores with the balls' "

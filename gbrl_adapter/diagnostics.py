@@ -176,7 +176,7 @@ def greedy_lookup(trainer, seed, env_id=None, episodes=GREEDY_EPISODES):
     """What stage 2's labels pay the greedy policy, against the truth: ``episodes`` greedy
     episodes in ``env_id`` (default: the complex scenario; episode e from ``reset(seed + e)``),
     their mean true return and mean return by r_hat as stage 2 labels each transition
-    (``Trainer.transition_r_hat``), their success, the share of steps that change nothing
+    (``Trainer.label_transitions``: the lookup, the penalty and the halt), their success, the share of steps that change nothing
     (s' = s, a stall), and on those steps the mean true reward and mean r_hat. A policy that
     climbs a lookup error shows a label return far above the true one."""
     env = make_env(env_id or trainer.complex_id)
@@ -185,7 +185,7 @@ def greedy_lookup(trainer, seed, env_id=None, episodes=GREEDY_EPISODES):
     obs, nxt = (np.concatenate([p[key] for p in played]) for key in ("obs", "next_obs"))
     actions = np.concatenate([np.asarray(p["actions"], np.float32).reshape(p["length"], -1) for p in played])
     rewards = np.concatenate([p["rewards"] for p in played])
-    r_hat = np.asarray(trainer.transition_r_hat(obs, actions, nxt), np.float64)
+    r_hat = np.asarray(trainer.label_transitions(obs, actions, nxt)[0], np.float64)
     success = [p["success"] for p in played]
     still = (obs == nxt).all(axis=1)
     return {"episodes": episodes, "success": float(np.mean(success)),

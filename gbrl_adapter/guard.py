@@ -28,7 +28,7 @@ def greedy_episode(agent, env, seed):
     (``info["success"]``, or termination with a positive reward)."""
     obs, _ = env.reset(seed=seed)
     observations, actions, next_obs, rewards = [], [], [], []
-    done, success = False, False
+    total, done, success = 0.0, False, False
     while not done:
         action = agent.act(obs)
         observations.append(obs)
@@ -36,11 +36,12 @@ def greedy_episode(agent, env, seed):
         obs, reward, terminated, truncated, info = env.step(to_env_action(action, env))
         next_obs.append(obs)
         rewards.append(float(reward))
+        total += float(reward)
         success = success or bool(info.get("success", terminated and reward > 0))
         done = terminated or truncated
     return {"obs": np.asarray(observations, dtype=np.float32), "actions": np.asarray(actions),
             "next_obs": np.asarray(next_obs, dtype=np.float32), "rewards": np.asarray(rewards),
-            "return": float(sum(rewards)), "length": len(actions), "success": success}
+            "return": total, "length": len(actions), "success": success}
 
 
 class PolicyGuard:

@@ -262,8 +262,11 @@ class Trainer:
         n = self.dstar.size if refresh else self.stage1_size
         if refresh or revalue:
             self._values = self.sample_values(n)
+        # the transitions' segmentation changes only with the samples it holds (refresh)
+        transitions = refresh or self.approximator.reward_regressor is None
         self.approximator.fit(data["obs"][:n], self.vae_actions(data["actions"][:n]),
-                              data["rewards"][:n], self._values[:n], data["next_obs"][:n])
+                              data["rewards"][:n], self._values[:n],
+                              data["next_obs"][:n] if transitions else None)
         self.log.write(stage=self.stage, step=self.step, event="rebuild",
                        n_segments=self.approximator.n_segments)
 
@@ -577,7 +580,7 @@ class Trainer:
             raise ValueError(f"checkpoint {path} does not match this setup: {err}") from err
         trainer.approximator.regressor = state["approximator"]
         encoder_state, reward_regressor = state.get("transitions", ({}, None))
-        if trainer.config.reward_lookup == "transition":
+        if trainer.config.reward_lookup == "transition" and trainer.stage != "pretrain":
             if reward_regressor is None:     # chosen at stage 2's start: stage 1's transitions
                 trainer.fit_transitions(trainer.stage1_size)
             else:

@@ -112,7 +112,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         self._y = np.asarray(y, dtype=np.float64)
         return self
 
-    def predict(self, X, check_input=True, return_std=False, return_distance=False):
+    def predict(self, X, check_input=True, return_distance=False, return_std=False):
         """Eq. 15: the weighted mean of the targets of each query's k neighbours.
 
         Parameters
@@ -121,18 +121,18 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         check_input : bool, default=True
             False skips the validation of ``X`` (as in scikit-learn's trees), for a caller in a
             hot loop that already holds a C-contiguous float64 array of the fitted width.
-        return_std : bool, default=False
-            Also return the spread of the k neighbours' targets about the prediction, with
-            the same weights: sqrt(sum_i W_i (y_i - y_hat)^2), 0 where they agree.
         return_distance : bool, default=False
             Also return each query's mean distance to those k neighbours: how far the query
             lies from the training rows its prediction comes from.
+        return_std : bool, default=False
+            Also return the spread of the k neighbours' targets about the prediction, with
+            the same weights: sqrt(sum_i W_i (y_i - y_hat)^2), 0 where they agree.
 
         Returns
         -------
         y : ndarray of shape (n_queries,) or (n_queries, n_outputs)
         std : ndarray of the shape of ``y``
-            Only when ``return_std`` is True.
+            Only when ``return_std`` is True (before ``distance`` when both are asked for).
         distance : ndarray of shape (n_queries,)
             Only when ``return_distance`` is True, in ``X``'s units.
         """

@@ -120,10 +120,13 @@ def test_transition_rewards_are_eq15_over_the_scaled_transitions(encoder, segmen
         np.testing.assert_allclose(r_hat, (reference.weights(dist) * rewards[idx]).sum(1), rtol=1e-10)
     else:                                                # KMeans' cluster of the query, then its kNN
         clusters = approx.reward_regressor.labels_
+        spreads = []
         for q in range(len(Xq)):
             members = np.flatnonzero(clusters == approx.reward_regressor.clusterer.predict(Xq[q:q + 1])[0])
             dist, idx = NearestNeighbors(n_neighbors=4).fit((X / scale)[members]).kneighbors(Xq[q:q + 1])
-            assert r_hat[q] == pytest.approx((reference.weights(dist) * rewards[members][idx]).sum())
+            w, near = reference.weights(dist)[0], rewards[members][idx[0]]
+            assert r_hat[q] == pytest.approx((w * near).sum())
+            spreads.append(np.sqrt((w * (near - (w * near).sum()) ** 2).sum()))
     r_again, spread = approx.transition_rewards(q_obs, q_next, return_std=True)
     np.testing.assert_array_equal(r_again, r_hat)
     r_pair, q_pair, pair_spread = pair.predict(q_obs, q_actions, return_std=True)
@@ -131,8 +134,8 @@ def test_transition_rewards_are_eq15_over_the_scaled_transitions(encoder, segmen
     assert (spread >= 0).all() and (pair_spread >= 0).all() and spread.max() > 0
     if segmenter == "gb":                                # the weighted spread of the same neighbours
         w = reference.weights(dist)
-        expected = np.sqrt((w * (rewards[idx] - r_hat[:, None]) ** 2).sum(1))
-        np.testing.assert_allclose(spread, expected, rtol=1e-9, atol=1e-12)
+        spreads = np.sqrt((w * (rewards[idx] - r_hat[:, None]) ** 2).sum(1))
+    np.testing.assert_allclose(spread, spreads, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="needs the next states"):
         ValueApproximator(encoder, reward_lookup="transition").fit(obs, actions, rewards, values)
     with pytest.raises(RuntimeError, match="fit_transitions"):

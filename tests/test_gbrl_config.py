@@ -85,6 +85,8 @@ def test_the_remaining_settings_are_checked():
         Config(stage2_bootstrap="critic", stage2_halt=1.0)
     with pytest.raises(ConfigError, match="ball_values='return': must be 'critic' with stage2_bootstrap"):
         Config(stage2_bootstrap="critic", ball_values="return")
+    with pytest.raises(ConfigError, match="refresh_values=True: must be false with reward_penalty > 0"):
+        Config(reward_penalty=1.0, refresh_values=True)
     with pytest.raises(ConfigError, match="stage2_guard=2: must be 0 with reward_penalty > 0"):
         Config(reward_penalty=1.0, stage2_guard=2)
     with pytest.raises(ConfigError, match="stage2_guard=3: must be 0 with reward_lookup='transition'"):

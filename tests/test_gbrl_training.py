@@ -65,7 +65,9 @@ def finetune_from(checkpoint, **overrides):
                                     {"stage2_halt": 1.0}, {"reward_lookup": "transition"},
                                     {"stage2_bootstrap": "critic"},
                                     {"reward_lookup": "transition", "stage2_bootstrap": "critic",
-                                     "refresh_values": True, "reward_penalty": 1.0}])
+                                     "refresh_values": True},
+                                    {"reward_lookup": "transition", "stage2_bootstrap": "critic",
+                                     "reward_penalty": 1.0}])
 def test_stage2_never_sees_the_reward(stage1, monkeypatch, stage2):
     clean = finetune_from(stage1, **stage2)
     monkeypatch.setattr(GridMaze, "step", poisoned_step(GridMaze.step))
@@ -409,6 +411,23 @@ def test_transition_lookup_survives_a_checkpoint_mid_stage2(stage1, tmp_path):
                                   trainer.approximator.transition_rewards(obs, nxt))
     with pytest.raises(ValueError, match="made with reward_lookup='transition'"):
         Trainer.load(tmp_path / "mid.pt", overrides={"reward_lookup": "pair"})
+
+
+def test_a_run_with_the_transition_lookup_resumes_in_stage1_and_builds_it_at_its_end(tmp_path):
+    """Chosen from the start, the transitions' segmentation is built with the balls at stage
+    1's end; a checkpoint taken during stage 1 (none built yet) resumes."""
+    config = tiny(reward_lookup="transition", pretrain_steps=400)
+    trainer = Trainer(config, run_dir=tmp_path / "run")
+    trainer.step = 0
+    trainer.save()
+    resumed = Trainer.load(tmp_path / "run" / CHECKPOINT, run_dir=tmp_path / "run")
+    assert resumed.stage == "pretrain" and resumed.approximator.reward_regressor is None
+    resumed.pretrain()
+    assert len(resumed.approximator.reward_regressor._y) == resumed.stage1_size
+    again = Trainer.load(tmp_path / "run" / CHECKPOINT)
+    data = again.dstar.arrays()
+    np.testing.assert_array_equal(again.approximator.transition_rewards(data["obs"][:20], data["next_obs"][:20]),
+                                  resumed.approximator.transition_rewards(data["obs"][:20], data["next_obs"][:20]))
 
 
 def test_critic_bootstrap_gives_the_agent_r_hat_and_no_next_values(stage1):
