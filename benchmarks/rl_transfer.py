@@ -406,65 +406,64 @@ def _probes(trainer, row):
 
 
 def _complete(path, row, seed, cache, stage1_cache):
-    """Bring a stored result's diagnostics up to what this version measures (the simple
-    scenario's probe, the errors on exact returns, the reference ``knn_over_observations``, the
-    errors against the critic, the zero-shot row's long probes, the support share), recomputed
-    from its cached checkpoint when that is here and is the run stored (the same learning
-    curve): stage 1's for the zero-shot row, the final one for the gbrl row. The exploring
-    probes run in ``run_one``'s order, so that their exploration noise is the same; where a
-    recomputed probe does not reproduce every figure stored for it, the result is left as it
-    is. The recomputed diagnostics carry the provenance of the code that computed them."""
-    if row != "scratch":
-        _complete_greedy(path, row, seed, cache, stage1_cache)
-    if row not in ("zero-shot", "gbrl"):
+    """Bring a stored result up to what this version measures, from its cached run when that is
+    here and is the run stored (``_stored_run``): ``greedy_lookup`` for every row but scratch
+    (greedy episodes, which draw on no generator), and for the zero-shot and gbrl rows the
+    diagnostics (the simple scenario's probe, the errors on exact returns, the reference
+    ``knn_over_observations``, the errors against the critic, the zero-shot row's long probes,
+    the support share). The exploring probes run in ``run_one``'s order, so that their
+    exploration noise is the same; unless every recomputed probe reproduces every figure stored
+    for it, the diagnostics are left as they are. What is added carries the provenance of the
+    code that computed it."""
+    if row == "scratch":
         return
     result = json.loads(path.read_text())
     missing = [key for key, _, _ in PROBES[row]
-               if not {"obs_knn", "support_share"} <= result.get(key, {}).keys()]
-    run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
-    finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
-    if not missing or not finished.exists():
+               if not {"obs_knn", "support_share"} <= result.get(key, {}).keys()] \
+        if row in ("zero-shot", "gbrl") else []
+    if not missing and "greedy_lookup" in result:
         return
-    trainer = Trainer.load(run_dir / CHECKPOINT)
-    if row == "gbrl" and trainer.stage != "done":
+    trainer = _stored_run(path, row, seed, cache, stage1_cache, result)
+    if trainer is None:
         return
-    if _curve(run_dir, trainer.complex_id) != result["curve"]:
-        print(f"{path}: the cached run is not the one stored (another learning curve); its "
-              "diagnostics are left as they are", flush=True)
-        return
-    if "policy_actions" in result:        # run_one's exploring probe before the diagnostics
+    if "greedy_lookup" not in result:
+        result["greedy_lookup"] = {**greedy_lookup(trainer, EVAL_SEED), "provenance": _provenance()}
+        print(f"{path}: greedy_lookup added", flush=True)
+    if missing and "policy_actions" in result:    # run_one's exploring probe before the diagnostics
         policy_lookup(trainer, EVAL_SEED + 2)
-    for key, env_id, probe_steps in _probes(trainer, row):
+    recomputed = {}
+    for key, env_id, probe_steps in _probes(trainer, row) if missing else ():
         new = diagnose(trainer, EVAL_SEED + 1, env_id, probe_steps)
         differs = _differs(result.get(key, {}), new)
         if differs:
             print(f"{path} {key}: the recomputed probe does not reproduce the stored one "
                   f"({differs}); its diagnostics are left as they are", flush=True)
-            return
+            recomputed = {}
+            break
         if key in missing:
             what = "every stored figure reproduced" if key in result else "not stored before"
-            result[key] = {**new, "provenance": _provenance()}
+            recomputed[key] = {**new, "provenance": _provenance()}
             print(f"{path} {key}: recomputed, {what}", flush=True)
+    result.update(recomputed)
     _write(path, result)
 
 
-def _complete_greedy(path, row, seed, cache, stage1_cache):
-    """Add ``greedy_lookup`` to a stored result that lacks it, from the row's cached final
-    checkpoint (stage 1's for the zero-shot row) when that is the run stored (the same learning
-    curve): greedy episodes, which draw on no generator, so nothing else stored moves."""
-    result = json.loads(path.read_text())
+def _stored_run(path, row, seed, cache, stage1_cache, result):
+    """The trainer of the run that the stored ``result`` came from, loaded from the cache
+    (stage 1's checkpoint for the zero-shot row, the finished run directory's otherwise), or
+    None where it is not cached or the cached run is another one (another learning curve)."""
     run_dir = stage1_dir(stage1_cache, seed) if row == "zero-shot" else Path(cache) / row / f"seed{seed}"
-    if "greedy_lookup" in result or not (run_dir / CHECKPOINT).exists():
-        return
+    finished = (run_dir / "stage1_time.json") if row == "zero-shot" else (run_dir / CHECKPOINT)
+    if not finished.exists():
+        return None
     trainer = Trainer.load(run_dir / CHECKPOINT)
     if row != "zero-shot" and trainer.stage != "done":
-        return
+        return None
     if _curve(run_dir, trainer.complex_id) != result["curve"]:
-        print(f"{path}: the cached run is not the one stored; no greedy_lookup", flush=True)
-        return
-    result["greedy_lookup"] = {**greedy_lookup(trainer, EVAL_SEED), "provenance": _provenance()}
-    _write(path, result)
-    print(f"{path}: greedy_lookup added", flush=True)
+        print(f"{path}: the cached run is not the one stored (another learning curve); "
+              "nothing is added to it", flush=True)
+        return None
+    return trainer
 
 
 def _differs(stored, new):

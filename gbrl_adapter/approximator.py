@@ -13,7 +13,7 @@ from sklearn.cluster import DBSCAN, KMeans
 from sklearn.neighbors import NearestNeighbors
 
 from granular_ball import GranularBallRegressor
-from granular_ball.regression import similarity_weights
+from granular_ball.regression import similarity_weights, weighted_spread
 
 SEGMENTERS = ("gb", "kmeans", "dbscan")
 REPRESENTATIONS = ("vae", "observation")
@@ -171,8 +171,7 @@ class SegmentRegressor:
             targets = self._y[members[idx]]
             out[rows] = np.einsum("qk,qk...->q...", weights, targets)
             if return_std:
-                deviation = targets - out[rows][:, None]
-                spread[rows] = np.sqrt(np.einsum("qk,qk...->q...", weights, deviation ** 2))
+                spread[rows] = weighted_spread(weights, targets, out[rows])
         return (out, spread) if return_std else out
 
 

@@ -238,16 +238,10 @@ class Trainer:
         uncertainty, so that a policy gains nothing from pairs the neighbours disagree on."""
         penalty = self.config.reward_penalty
         if self.config.reward_lookup == "transition":
-            found = self.approximator.transition_rewards(obs, next_obs, return_std=penalty > 0)
+            r_hat, spread = self.approximator.transition_rewards(obs, next_obs, return_std=True)
         elif r_hat is None or penalty > 0:
-            found = self.approximator.predict(obs, self.vae_actions(actions), return_std=penalty > 0)
-            found = (found[0], found[2]) if penalty > 0 else found[0]
-        else:
-            return r_hat
-        if penalty == 0.0:
-            return found
-        r_hat, spread = found
-        return r_hat - penalty * spread
+            r_hat, _, spread = self.approximator.predict(obs, self.vae_actions(actions), return_std=True)
+        return r_hat - penalty * spread if penalty > 0 else r_hat
 
     def fit_transitions(self, n):
         """``reward_lookup="transition"``: segment D*'s first ``n`` transitions with their rewards."""

@@ -28,6 +28,14 @@ def similarity_weights(distances):
     return zeta / zeta.sum(axis=1, keepdims=True)
 
 
+def weighted_spread(weights, targets, mean):
+    """sqrt(sum_i W_i (y_i - y_hat)^2) per query: the spread of its k neighbours' ``targets``
+    (n_queries, k) or (n_queries, k, n_outputs) about their weighted ``mean``, with the same
+    ``weights`` (n_queries, k); 0 where they agree."""
+    deviation = targets - mean[:, None]
+    return np.sqrt(np.maximum(np.einsum("qk,qk...->q...", weights, deviation ** 2), 0.0))
+
+
 class GranularBallRegressor(RegressorMixin, BaseEstimator):
     """Regression by similarity-weighted neighbours inside the query's granular ball (Eq. 15).
 
@@ -150,9 +158,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
             y = np.einsum("qk,qko->qo", weights, self._y[idx])
         out = [y]
         if return_std:
-            deviation = self._y[idx] - (y[:, None] if self._y.ndim == 1 else y[:, None, :])
-            spread = np.einsum("qk,qk...->q...", weights, deviation ** 2)
-            out.append(np.sqrt(np.maximum(spread, 0.0)))
+            out.append(weighted_spread(weights, self._y[idx], y))
         if return_distance:
             out.append(np.ldexp(dist.mean(axis=1), -self.clusterer_.scale_exponent_))
         return out[0] if len(out) == 1 else tuple(out)

@@ -60,6 +60,19 @@ def finetune_from(checkpoint, **overrides):
     return trainer
 
 
+def stage1_transitions(trainer, n=40):
+    """Copies of the first ``n`` (s, a, s') of a trainer's D*."""
+    data = trainer.dstar.arrays()
+    return tuple(data[key][:n].copy() for key in ("obs", "actions", "next_obs"))
+
+
+def rollout_of(obs, actions, next_obs):
+    """A PPO rollout of these transitions, none of them an episode's end."""
+    n = len(obs)
+    return {"obs": obs, "actions": actions, "next_obs": next_obs,
+            "terminated": np.zeros(n, np.float32), "episode_end": np.zeros(n, np.float32)}
+
+
 @pytest.mark.parametrize("stage2", [{}, {"value_timing": "update"}, {"refresh_values": True},
                                     {"stage2_guard": 2}, {"stage2_guard": 2, "guard_estimator": "pair"},
                                     {"stage2_halt": 1.0}, {"reward_lookup": "transition"},
@@ -316,8 +329,7 @@ def test_halted_pairs_take_minus_kappa_into_an_absorbing_state(stage1):
     """stage2_halt: a transition whose (s, a) lies outside D*'s support gets reward -kappa and no
     next value; one whose next pair does gets -kappa as that value; the rest are Eq. 3's."""
     trainer = Trainer.load(stage1, overrides={"stage2_halt": 2.0})
-    data = trainer.dstar.arrays()
-    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    obs, actions, nxt = stage1_transitions(trainer)
     obs[:10] += 100.0                                    # (s, a) far from D*
     nxt[10:20] += 100.0                                  # (s', pi'(s')) far from D*
     targets = trainer.agent.target_actions(nxt).reshape(40, -1)
@@ -376,15 +388,14 @@ def test_transition_lookup_labels_each_transition_by_what_it_did(stage1):
     trainer = Trainer.load(stage1, overrides={"reward_lookup": "transition"})
     plain = Trainer.load(stage1)
     data = trainer.dstar.arrays()
-    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    obs, actions, nxt = stage1_transitions(trainer)
     fitted = trainer.approximator.reward_regressor
     assert fitted is not None and len(fitted._y) == trainer.stage1_size
     np.testing.assert_array_equal(fitted._y, data["rewards"][:trainer.stage1_size])
     r_hat = trainer.approximator.transition_rewards(obs, nxt)
     assert not np.array_equal(r_hat, plain.label_transitions(obs, actions, nxt)[0])
     if trainer.agent.on_policy:
-        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
-                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        rollout = rollout_of(obs, actions, nxt)
         rewards, values = trainer.label_rollout(rollout)
         np.testing.assert_array_equal(rewards, r_hat.astype(np.float32))
         for mine, theirs in zip(values, plain.label_rollout(dict(rollout))[1]):
@@ -437,11 +448,9 @@ def test_critic_bootstrap_gives_the_agent_r_hat_and_no_next_values(stage1):
 
     trainer = Trainer.load(stage1, overrides={"stage2_bootstrap": "critic"})
     plain = Trainer.load(stage1)
-    data = trainer.dstar.arrays()
-    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    obs, actions, nxt = stage1_transitions(trainer)
     if trainer.agent.on_policy:
-        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
-                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        rollout = rollout_of(obs, actions, nxt)
         rewards, values = for_stage(True, True, "collect", "critic").rollout(trainer, rollout)
         assert values is None
         np.testing.assert_array_equal(rewards, plain.label_rollout(dict(rollout))[0])
@@ -463,8 +472,7 @@ def test_reward_penalty_takes_lambda_times_the_neighbours_spread_off_r_hat(stage
     settings = {"reward_lookup": lookup}
     plain = Trainer.load(stage1, overrides=settings)
     trainer = Trainer.load(stage1, overrides={**settings, "reward_penalty": 0.5})
-    data = trainer.dstar.arrays()
-    obs, actions, nxt = (data[key][:40].copy() for key in ("obs", "actions", "next_obs"))
+    obs, actions, nxt = stage1_transitions(trainer)
     if lookup == "transition":
         r_hat, spread = trainer.approximator.transition_rewards(obs, nxt, return_std=True)
     else:
@@ -477,8 +485,7 @@ def test_reward_penalty_takes_lambda_times_the_neighbours_spread_off_r_hat(stage
         np.testing.assert_array_equal(trainer.label_transitions(obs, actions, nxt)[1],
                                       plain.label_transitions(obs, actions, nxt)[1])
     else:
-        rollout = {"obs": obs, "actions": actions, "next_obs": nxt,
-                   "terminated": np.zeros(40, np.float32), "episode_end": np.zeros(40, np.float32)}
+        rollout = rollout_of(obs, actions, nxt)
         np.testing.assert_array_equal(trainer.label_rollout(rollout)[0], (r_hat - 0.5 * spread).astype(np.float32))
 
 
