@@ -82,7 +82,7 @@ def run(config):
                                                 shape=(int(p.stem.split("_")[2]), D), dtype=np.float32)
                                 for p in paths])
         start = time.perf_counter()
-        model = DaskGranularBallClustering(**params).fit(X)
+        model = DaskGranularBallClustering(**params, max_balls=config["max_balls"]).fit(X)
         out["fit_s"] = time.perf_counter() - start
         out["balls"] = int(model.balls_.n_balls)
         out["clusters"] = int(model.n_clusters_)
@@ -154,7 +154,8 @@ def report(results):
                      f"{r.get('wall_s', float('nan')):.1f} | {'' if ari is None else f'{ari:.4f}'} | {_rss(r)} |")
     return "\n".join(lines + ["", "ARI: of the dask labels against the in-memory fit's, or "
                               "against the generating blobs on a sample of rows (on disk); "
-                              "settings: " + json.dumps(results[0]["params"])])
+                              "settings: " + json.dumps(results[0]["params"]) + "; the Dask "
+                              f"fits' max_balls: {results[0]['max_balls']}"])
 
 
 def main():
@@ -166,6 +167,8 @@ def main():
     parser.add_argument("--large-block", type=int, default=2_000_000)
     parser.add_argument("--sample", type=int, default=200_000)
     parser.add_argument("--min-capacity", type=int, default=10)
+    parser.add_argument("--max-balls", type=int, default=1_000_000,
+                        help="DaskGranularBallClustering's max_balls (the in-memory fit has none)")
     parser.add_argument("--store", type=Path, help="where the on-disk blocks go (default: a temporary dir)")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
@@ -176,7 +179,8 @@ def main():
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         labels_path = str(Path(tmp) / "in_memory_labels.npy")
-        base = {"n": args.n, "block": args.block, "params": params, "labels_path": labels_path}
+        base = {"n": args.n, "block": args.block, "params": params, "max_balls": args.max_balls,
+                "labels_path": labels_path}
         results.append(_in_subprocess({**base, "kind": "in-memory"}))
         for workers in (1, 2):
             results.append(_in_subprocess({**base, "kind": "dask", "workers": workers}))
@@ -187,6 +191,7 @@ def main():
             if not any(store.glob("X_*.npy")):
                 write_store(store, args.large, args.large_block)
             results.append(_in_subprocess({"n": args.large, "block": args.large_block, "params": params,
+                                           "max_balls": args.max_balls,
                                            "kind": "on disk, float32", "workers": 2,
                                            "store": str(store), "sample": args.sample}))
             _store(results, args.no_write)

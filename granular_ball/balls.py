@@ -260,6 +260,26 @@ def split_with_summaries(summaries, X, min_capacity, capacity_mode="reject", spl
     return BallSummaries(balls.centers.copy(), radii, balls.masses), ball_of[m:]
 
 
+def coarsened(summaries, max_balls, min_capacity, capacity_mode="reject", split_test="dm",
+              split_iterations=0):
+    """At most ``max_balls`` balls summarising ``summaries`` (``BallSummaries`` or
+    ``GranularBalls``): those balls split again as rows, each at its centre weighing its mass
+    (``split_with_summaries``), at a capacity of ``min_capacity`` times the factor by which
+    they are too many, doubled until few enough remain. Mass is kept; each new ball's centre
+    is the mass-weighted mean of the old centres it holds. Balls already few enough are
+    returned as they are (as ``BallSummaries``)."""
+    if summaries.n_balls <= max_balls:
+        return BallSummaries.joined([summaries])
+    empty = np.empty((0, summaries.centers.shape[1]))
+    capacity = int(np.ceil(min_capacity * summaries.n_balls / max_balls))
+    while True:
+        coarse, _ = split_with_summaries(summaries, empty, capacity, capacity_mode, split_test,
+                                         split_iterations)
+        if coarse.n_balls <= max_balls:
+            return coarse
+        capacity *= 2
+
+
 def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", split_iterations=0,
                      sample_weight=None, rows=None):
     """Generate the granular balls of ``X`` (n, d), C-contiguous float32 or float64 (Eq. 10-13).

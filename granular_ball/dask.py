@@ -7,6 +7,8 @@ come to the client and are merged once by density, and the rows are assigned whe
 ``granular_ball`` does not import dask.
 """
 
+from numbers import Integral
+
 import numpy as np
 
 try:
@@ -14,24 +16,35 @@ try:
     import dask.array as da
 except ImportError as error:      # the optional extra is not installed
     raise ImportError("granular_ball.dask needs dask: pip install 'granular-ball[dask]'") from error
+from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_array, check_is_fitted
 
 from ._range import scaled
-from .balls import BallSummaries
+from .balls import GRAPH_EPS, GRAPH_NEIGHBORS, BallSummaries, coarsened
 from .cluster import GranularBallClustering
 
 
 class DaskGranularBallClustering(GranularBallClustering):
-    """``GranularBallClustering`` on a dask array (``merge="density"``; the same parameters).
+    """``GranularBallClustering`` on a dask array (``merge="density"``; the same parameters, and
+    ``max_balls``).
 
     ``fit`` splits every block of rows into balls on the workers, merges all the balls on the
-    client (their memory is that of the balls: about one ball per 6 rows at the defaults) and
-    sets ``labels_``, a lazy dask array: each row's cluster by Eq. 16 over the merged balls
+    client (their memory is that of the balls: about one ball per 6 rows at the defaults, unless
+    ``max_balls`` bounds them) and sets ``labels_``, a lazy dask array: each row's cluster by Eq. 16 over the merged balls
     (the in-memory fit labels a row by the ball it was split into; the two agree but for rows
     between balls). ``predict`` of a dask array is lazy too, of a NumPy array eager. A block's
     balls never take rows of another block, so blocks of a few hundred rows make wide balls
     (see ``partial_fit``). The rows must lie in the range where squared distances stay finite
     (``scale_exponent_`` is 0). ``kneighbors`` needs the rows and is not available.
+
+    Parameters
+    ----------
+    max_balls : int or None, default=None
+        The most balls the client merges (its memory and time grow with them). A block of
+        ``r`` of the ``n`` rows keeps at most ``max(1, floor(max_balls * r / n))`` balls: where
+        its split makes more, they are split again as weighted rows at a larger capacity until
+        few enough remain (``balls.coarsened``), on its worker. None: every ball is kept.
+    The other parameters are ``GranularBallClustering``'s.
 
     Attributes
     ----------
@@ -41,6 +54,17 @@ class DaskGranularBallClustering(GranularBallClustering):
     n_clusters_, min_cluster_size_, n_features_in_, scale_exponent_
         As in ``GranularBallClustering``.
     """
+
+    _parameter_constraints = {**GranularBallClustering._parameter_constraints,
+                              "max_balls": [Interval(Integral, 1, None, closed="left"), None]}
+
+    def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
+                 split_iterations=3, merge="density", min_cluster_size=None,
+                 graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
+                 predict_eps=0.0, max_balls=None):
+        super().__init__(min_capacity, capacity_mode, split_test, split_iterations, merge,
+                         min_cluster_size, graph_neighbors, graph_eps, n_clusters, predict_eps)
+        self.max_balls = max_balls
 
     def fit(self, X, y=None, sample_weight=None):
         """Fit the rows of a dask array (or anything ``dask.array.asarray`` takes).
@@ -71,9 +95,14 @@ class DaskGranularBallClustering(GranularBallClustering):
             if w.ndim != 1 or w.shape[0] != X.shape[0]:
                 raise ValueError(f"sample_weight.shape == {w.shape}, expected ({X.shape[0]},)")
             weights = w.rechunk((X.chunks[0],)).to_delayed().ravel()
-        params = self.get_params()
-        parts = dask.compute(*[dask.delayed(_block_balls)(block, weight, params)
-                               for block, weight in zip(blocks, weights)])
+        if self.max_balls is not None and np.isnan(X.shape[0]):
+            raise ValueError("max_balls shares the balls among the blocks by their rows: it "
+                             "needs known block sizes (X.compute_chunk_sizes()).")
+        params = _plain_params(self)
+        shares = [None if self.max_balls is None else max(1, self.max_balls * rows // X.shape[0])
+                  for rows in X.chunks[0]]
+        parts = dask.compute(*[dask.delayed(_block_balls)(block, weight, params, share)
+                               for block, weight, share in zip(blocks, weights, shares)])
         blocks_balls = [summaries for summaries, _ in parts if summaries is not None]
         if not blocks_balls:
             raise ValueError("X holds no row of positive weight.")
@@ -106,21 +135,30 @@ def _rows(X):
     return X.rechunk({1: -1}) if len(X.chunks[1]) > 1 else X
 
 
-def _block_balls(block, weight, params):
-    """A block's balls (``BallSummaries``; None for a block with no row of positive weight) and
-    its total weight."""
+def _block_balls(block, weight, params, share):
+    """A block's balls (``BallSummaries``, at most ``share`` of them unless it is None; None
+    for a block with no row of positive weight) and its total weight."""
     block = check_array(np.asarray(block), dtype=[np.float64, np.float32], order="C",
                         ensure_min_samples=0)
     if block.shape[0] == 0 or (weight is not None and not np.any(np.asarray(weight) > 0)):
         return None, 0.0
     block = scaled(block, 0, what="a block of X")
-    balls, _, total = GranularBallClustering(**params)._split(block, weight)
-    return BallSummaries.joined([balls]), total
+    model = GranularBallClustering(**params)
+    balls, _, total = model._split(block, weight)
+    if share is None:
+        return BallSummaries.joined([balls]), total
+    return coarsened(balls, share, model.min_capacity, model.capacity_mode, model.split_test,
+                     model.split_iterations), total
+
+
+def _plain_params(model):
+    """The parameters of ``model`` that GranularBallClustering has (all but ``max_balls``)."""
+    return {name: value for name, value in model.get_params().items() if name != "max_balls"}
 
 
 def _fitted_copy(model):
     """The fitted balls and labels as a plain GranularBallClustering, for the workers."""
-    plain = GranularBallClustering(**model.get_params())
+    plain = GranularBallClustering(**_plain_params(model))
     for name in ("balls_", "n_features_in_", "scale_exponent_", "n_clusters_",
                  "min_cluster_size_"):
         setattr(plain, name, getattr(model, name))

@@ -70,10 +70,30 @@ def test_float32_blocks_and_the_same_result_twice(client):
     assert adjusted_rand_score(a.labels_.compute(), Y) > 0.99
 
 
+def test_max_balls_bounds_the_merged_balls(client):
+    dX = da.from_array(X, chunks=(3000, 3))
+    full = DaskGranularBallClustering().fit(dX)
+    for max_balls in (400, 1000):
+        model = DaskGranularBallClustering(max_balls=max_balls).fit(dX)
+        assert model.balls_.n_balls <= max_balls < full.balls_.n_balls
+        assert model.balls_.masses.sum() == len(X)
+        labels = model.labels_.compute()
+        assert adjusted_rand_score(labels, full.labels_.compute()) > 0.99
+        assert adjusted_rand_score(labels, Y) > 0.99
+    roomy = DaskGranularBallClustering(max_balls=2 * full.balls_.n_balls).fit(dX)  # every block's share
+    np.testing.assert_array_equal(roomy.balls_.centers, full.balls_.centers)
+    np.testing.assert_array_equal(roomy.labels_.compute(), full.labels_.compute())
+    assert DaskGranularBallClustering(max_balls=3).fit(dX).balls_.n_balls == 4   # one per block
+
+
 def test_bad_input_is_refused_by_name(client):
     dX = da.from_array(X, chunks=(4000, 3))
     with pytest.raises(ValueError, match="needs merge='density'"):
         DaskGranularBallClustering(merge="paper").fit(dX)
+    with pytest.raises(ValueError, match="'max_balls' parameter"):
+        DaskGranularBallClustering(max_balls=0).fit(dX)
+    with pytest.raises(ValueError, match="known block sizes"):
+        DaskGranularBallClustering(max_balls=100).fit(dX[dX[:, 0] > 0])
     with pytest.raises(ValueError, match="2-D"):
         DaskGranularBallClustering().fit(da.from_array(X[:, 0], chunks=4000))
     with pytest.raises(ValueError, match=r"sample_weight.shape == \(10,\)"):

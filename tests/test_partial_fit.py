@@ -10,7 +10,7 @@ from sklearn.metrics import adjusted_rand_score
 from test_kernels import random_data
 
 from granular_ball import GranularBallClustering
-from granular_ball.balls import BallSummaries, split_into_balls, split_with_summaries
+from granular_ball.balls import BallSummaries, coarsened, split_into_balls, split_with_summaries
 
 
 @pytest.mark.parametrize("kind,n,d", [("blobs", 1500, 3), ("normal", 600, 5), ("duplicates", 500, 2),
@@ -68,6 +68,31 @@ def test_a_chunk_is_split_with_the_balls_before_as_weighted_rows():
         assert summaries.radii[ball] == pytest.approx(np.average(distance, weights=weights[members]), rel=1e-10)
         np.testing.assert_array_equal(chunk_ball[members[members >= m] - m], ball)
     assert summaries.masses.sum() == pytest.approx(before.masses.sum() + w.sum(), rel=1e-12)
+
+
+@pytest.mark.parametrize("max_balls", [1, 7, 40, 10_000])
+def test_coarsened_balls_are_few_enough_and_keep_the_mass(max_balls):
+    """coarsened against its definition: the balls split again as weighted rows
+    (split_with_summaries, no new rows) at the first capacity, doubling from min_capacity times
+    the excess, that leaves at most max_balls; the balls themselves when few enough."""
+    X = random_data("blobs", 2000, 3, seed=34)
+    w = np.random.default_rng(6).uniform(0.5, 2.0, len(X))
+    balls = split_into_balls(X, 10, "freeze", "dm", 3, w)
+    coarse = coarsened(balls, max_balls, 10, "freeze", "dm", 3)
+    assert isinstance(coarse, BallSummaries) and coarse.n_balls <= max_balls
+    assert coarse.masses.sum() == pytest.approx(w.sum(), rel=1e-12)
+    np.testing.assert_allclose(coarse.masses @ coarse.centers, balls.masses @ balls.centers, rtol=1e-10)
+    if balls.n_balls <= max_balls:
+        np.testing.assert_array_equal(coarse.centers, balls.centers)
+        np.testing.assert_array_equal(coarse.radii, balls.radii)
+        return
+    empty = np.empty((0, 3))
+    capacity = int(np.ceil(10 * balls.n_balls / max_balls))
+    while (ref := split_with_summaries(balls, empty, capacity, "freeze", "dm", 3)[0]).n_balls > max_balls:
+        capacity *= 2
+    np.testing.assert_array_equal(coarse.centers, ref.centers)
+    np.testing.assert_array_equal(coarse.radii, ref.radii)
+    assert coarsened(balls, max_balls, 10, "freeze", "dm", 3).centers.tobytes() == coarse.centers.tobytes()
 
 
 def test_only_the_balls_are_kept_and_chunks_add_up():
