@@ -182,6 +182,11 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
            ("kmeans", "ablation: KMeans (k = 10) instead of the balls",
             {"segmenter": "kmeans", "segmenter_params": {"n_clusters": 10}}),
            ("dbscan", "ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}))},
+    # the transitions' r_hat from the k nearest within the query's cluster of balls rather than
+    # its ball by Eq. 16's ratio, which sends a query to a wide ball around it (docs/gbrl-stage2.md)
+    "gbrl-tcp-cluster": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
+                         "scope=cluster", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
+                                           "reward_penalty": 1.0, "scope": "cluster"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -569,14 +574,17 @@ def report(results, figures, section="rl_transfer"):
 
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
 RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
-VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc", "gbrl-tcp")
+VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc", "gbrl-tcp",
+            "gbrl-tcp-cluster")
 # the stage 2s whose targets the report checks: (row, its ablations, the rows it is compared with)
 METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
            ("gbrl-tc", tuple(f"{a}-tc" for a in ABLATIONS), ("gbrl", "gbrl-transition", "gbrl-critic")),
-           ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")))
+           ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")),
+           ("gbrl-tcp-cluster", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
 # the positive controls' headline: GBRL's variants beside it (row, column)
 CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
-                    ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"))
+                    ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"),
+                    ("gbrl-tcp-cluster", "gbrl-tcp, scope=cluster"))
 
 
 def _targets(rows, measure, method=METHODS[0]):
