@@ -203,3 +203,101 @@ def nearest_ratio_ball(q, tree, stack, keys, shrink):
         if best < _INF or not use_radii:
             return ball
         use_radii = np.bool_(False)
+
+
+@njit(cache=True)
+def _box_gap(box_min, box_max, a, b):
+    """Distance between the boxes of nodes ``a`` and ``b`` (0 where they meet)."""
+    s = 0.0
+    for k in range(box_min.shape[1]):
+        e = max(box_min[a, k] - box_max[b, k], box_min[b, k] - box_max[a, k], 0.0)
+        s += e * e
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def nearest_other_part(tree, part, n_parts, skip):
+    """Per part of the centres (``part``: each ball's, 0 .. n_parts - 1), its nearest pair of
+    centres (i, j), i in the part and j in another: the distances ``best`` (n_parts,) and the
+    pairs ``pair`` (n_parts, 2) as (min(i, j), max(i, j)), the smallest such pair among equal
+    distances (inf and -1 for ``skip``, a part left out). ``tree`` is ``build``'s over the
+    centres (radii unused).
+
+    Exact, and leaf by leaf rather than centre by centre: each leaf of the tree searches it
+    once, skipping the nodes whose centres all lie in the leaf's one part and those farther
+    from its box than its parts' best pairs so far; inside a reached leaf, a centre is
+    compared only with the other leaf's box within its own part's best.
+    """
+    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = tree
+    n_nodes = left.shape[0]
+    node_part = np.empty(n_nodes, dtype=np.int64)    # the part all centres below share, else -1
+    for t in range(n_nodes - 1, -1, -1):
+        if left[t] >= 0:
+            a = node_part[left[t]]
+            node_part[t] = a if a == node_part[right[t]] else -1
+        else:
+            node_part[t] = part[ball[lo[t]]]
+            for p in range(lo[t] + 1, hi[t]):
+                if part[ball[p]] != node_part[t]:
+                    node_part[t] = -1
+                    break
+    best = np.full(n_parts, _INF)
+    pair = np.full((n_parts, 2), -1, dtype=np.int64)
+    stack = np.empty(n_nodes, dtype=np.int64)
+    keys = np.empty(n_nodes)                         # each stacked node's gap to the leaf's box
+    for leaf in range(n_nodes):                      # breadth-first ids: leaves left to right
+        if left[leaf] >= 0 or node_part[leaf] == skip:
+            continue
+        own = node_part[leaf]
+        bound = _loosest_best(part, ball, lo[leaf], hi[leaf], best, skip)
+        top = 0
+        stack[0] = 0
+        keys[0] = 0.0
+        while top >= 0:
+            t = stack[top]
+            gap = keys[top]
+            top -= 1
+            if (own >= 0 and node_part[t] == own) or gap > bound:
+                continue
+            if left[t] >= 0:
+                a_node, c_node = left[t], right[t]   # the nearer child on top
+                gap_a = _box_gap(box_min, box_max, leaf, a_node)
+                gap_c = _box_gap(box_min, box_max, leaf, c_node)
+                if gap_a > gap_c:
+                    a_node, c_node, gap_a, gap_c = c_node, a_node, gap_c, gap_a
+                top += 1
+                stack[top] = c_node
+                keys[top] = gap_c
+                top += 1
+                stack[top] = a_node
+                keys[top] = gap_a
+                continue
+            for p in range(lo[leaf], hi[leaf]):
+                i = ball[p]
+                c = part[i]
+                if c == skip or node_part[t] == c \
+                        or _box_distance(center[p], box_min, box_max, t) > best[c]:
+                    continue
+                for s in range(lo[t], hi[t]):
+                    j = ball[s]
+                    if part[j] == c:
+                        continue
+                    d = _dist(center[p], center, s)
+                    a, b = min(i, j), max(i, j)
+                    if d < best[c] or (d == best[c] and (a < pair[c, 0] or (a == pair[c, 0] and b < pair[c, 1]))):
+                        best[c] = d
+                        pair[c, 0] = a
+                        pair[c, 1] = b
+            bound = _loosest_best(part, ball, lo[leaf], hi[leaf], best, skip)
+    return best, pair
+
+
+@njit(cache=True)
+def _loosest_best(part, ball, lo, hi, best, skip):
+    """The largest best pair distance of the parts at positions ``lo:hi`` (inf: one unknown)."""
+    bound = 0.0
+    for p in range(lo, hi):
+        c = part[ball[p]]
+        if c != skip:
+            bound = max(bound, best[c])
+    return bound

@@ -11,7 +11,6 @@ from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
 RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
-NEAR_QUERY = 16       # centres each row asks for in ``connected_graph``'s first search
 BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
@@ -524,12 +523,11 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
     all pairs, is whole; the forest's trees would then each be born at lambda = 0, so a tree
     of several clusters outweighs its parts in the excess of mass and is kept whole. Borůvka's
     rounds join the parts: every part but the largest gets the edge from its nearest pair of
-    centres to another part (exact: each row's ``NEAR_QUERY`` nearest centres, or where they
-    cannot settle it, the part against a cKDTree of the others; among equal distances, the pair
-    cKDTree lists first), weighing the mutual-reachability distance max(|c_i - c_j|, core_i,
-    core_j), until one part is left.
-    ``forest`` (a, b) holds edges with the graph's parts (its spanning forest, or the graph
-    itself). A connected graph is returned as it came."""
+    centres to another part (exact, over a k-d tree of the centres whose search skips a part's
+    own nodes, ``_kdtree.nearest_other_part``; among equal distances, the smallest pair),
+    weighing the mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part
+    is left. ``forest`` (a, b) holds edges with the graph's parts (its spanning forest, or the
+    graph itself). A connected graph is returned as it came."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -543,33 +541,13 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
     n_parts, part = parts(forest_a, forest_b)
     if n_parts == 1:
         return start, edge_hi, weight
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(centers)
+    centers = np.ascontiguousarray(centers, dtype=np.float64)
+    tree = _kdtree.build(centers, np.zeros(m), RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
     new = {}                                         # (lo, hi): weight
     while n_parts > 1:
-        largest = np.argmax(np.bincount(part))
-        best_d = np.full(n_parts, np.inf)
-        best_pair = np.full((n_parts, 2), -1, dtype=np.int64)
-        rows = np.flatnonzero(part != largest)
-        k = min(NEAR_QUERY, m)
-        d, j = tree.query(centers[rows], k)
-        outside = part[j] != part[rows, None]
-        first = np.argmax(outside, axis=1)
-        found = outside[np.arange(rows.size), first]
-        for r, h, dd in zip(rows[found], j[found, first[found]], d[found, first[found]]):
-            p = part[r]
-            if dd < best_d[p]:
-                best_d[p], best_pair[p] = dd, (min(r, h), max(r, h))
-        # A part where some row found no other part among its k nearest, and those k lie within
-        # the part's best pair, is searched exactly: its rows against the other parts' centres.
-        unsure = np.unique(part[rows[~found & (d[:, -1] <= best_d[part[rows]])]])
-        for p in unsure:
-            inside, others = np.flatnonzero(part == p), np.flatnonzero(part != p)
-            dd, jj = cKDTree(centers[others]).query(centers[inside], 1)
-            r = int(np.argmin(dd))
-            a, b = int(inside[r]), int(others[jj[r]])
-            best_d[p], best_pair[p] = dd[r], (min(a, b), max(a, b))
+        part = part.astype(np.int64)
+        largest = int(np.argmax(np.bincount(part)))
+        best_d, best_pair = _kdtree.nearest_other_part(tree, part, n_parts, largest)
         for p in range(n_parts):
             if p != largest:             # two parts may name one pair: it is added once
                 a, b = (int(v) for v in best_pair[p])

@@ -190,6 +190,27 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
         assert np.all(np.diff(hi2[start2[a]:start2[a + 1]]) > 0)
 
 
+@pytest.mark.parametrize("m,d,n_parts,grid", [(300, 2, 7, False), (200, 1, 40, False),
+                                               (250, 5, 3, True), (120, 3, 120, True)])
+def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid):
+    """_kdtree.nearest_other_part against all pairs: per part, the nearest pair of centres to
+    another part, the smallest pair (min, max) among equal distances (integer grids tie often
+    and repeat centres across parts); the skipped part gets none."""
+    rng = np.random.default_rng(m + d)
+    centers = (rng.integers(0, 4, size=(m, d)) if grid else rng.normal(size=(m, d))).astype(np.float64)
+    part = rng.integers(0, n_parts, m)
+    part[:n_parts] = np.arange(n_parts)                  # every part holds a centre
+    tree = _kdtree.build(centers, np.zeros(m), 8, _kdtree.node_count(m, 8))
+    best, pair = _kdtree.nearest_other_part(tree, part, n_parts, 0)
+    dist = np.sqrt(((centers[:, None] - centers[None]) ** 2).sum(-1))
+    assert best[0] == np.inf and tuple(pair[0]) == (-1, -1)
+    for p in range(1, n_parts):
+        inside, others = np.flatnonzero(part == p), np.flatnonzero(part != p)
+        expected = min((dist[i, j], min(i, j), max(i, j)) for i in inside for j in others)
+        assert best[p] == pytest.approx(expected[0], rel=1e-12, abs=1e-12)
+        assert tuple(pair[p]) == expected[1:]
+
+
 def test_a_connected_graph_is_returned_as_it_came():
     balls = GranularBallClustering(min_capacity=5).fit(random_data("normal", 1500, 3, seed=8)).balls_
     dist, idx = nearest_centres(balls, 8)
