@@ -1,0 +1,104 @@
+"""What the transition lookup (``reward_lookup="transition"``) pays D*'s own stationary
+transitions (s' = s: a move into a wall, reward -0.01), by the scope of Eq. 15's neighbours.
+
+Per seed, from rl_transfer's cached stage 1 of ``--pair``, the transitions of D* (s, s' - s)
+are segmented as stage 2 segments them (the row's ball settings, ``fit_transitions``) and their
+stationary ones looked up again, in each scope: "ball" (Eq. 16: the k nearest inside the ball
+of the smallest ratio |z - c| / u, the paper's), "cluster" (inside that ball's cluster) and
+"global" (plain kNN). Reported: the mean r_hat and r_hat minus the neighbours' spread (what
+``reward_penalty=1`` pays), the share paid above 0, and for "ball" how often Eq. 16 picks the
+ball that holds the transition and the radius of the balls it picks against the median ball's.
+
+    python benchmarks/stationary_lookup.py --cache benchmarks/.cache/rl_transfer
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_md import replace_section
+from rl_transfer import PAIRS, _provenance, _write, stage1_dir
+
+from gbrl_adapter import Trainer
+
+HERE = Path(__file__).resolve().parent
+SCOPES = ("ball", "cluster", "global")
+
+
+def run_seed(pair, seed, cache):
+    settings, (pre, _) = PAIRS[pair]
+    stage1 = stage1_dir(Path(cache) / f"{pair}_{pre / 1000:g}k", seed)
+    trainer = Trainer.load(stage1 / "checkpoint.pt", overrides={"reward_lookup": "transition"})
+    n = trainer.stage1_size
+    data = {key: value[:n] for key, value in trainer.dstar.arrays().items()}
+    approximator = trainer.approximator.fit_transitions(data["obs"], data["next_obs"], data["rewards"])
+    regressor = approximator.reward_regressor
+    stationary = np.all(data["next_obs"] == data["obs"], axis=1)
+    queries = approximator.transition_encoder.encode(data["obs"][stationary], data["next_obs"][stationary])
+    result = {"pair": pair, "seed": seed, "samples": n, "stationary": int(stationary.sum()),
+              "stationary_reward": float(data["rewards"][stationary].mean()) if stationary.any() else None}
+    for scope in SCOPES:
+        regressor.set_params(scope=scope)
+        r_hat, spread = regressor.predict(queries, return_std=True)
+        result[scope] = {"r_hat": float(r_hat.mean()), "penalised": float((r_hat - spread).mean()),
+                         "paid_above_0": float((r_hat > 0).mean())}
+    balls = regressor.clusterer_.balls_
+    picked = regressor.clusterer_.predict_ball(queries)
+    holder = balls.row_balls()[stationary]
+    result["ball"].update(own_ball=float((picked == holder).mean()),
+                          picked_radius=float(balls.radii[picked].mean()),
+                          median_radius=float(np.median(balls.radii)))
+    result["provenance"] = _provenance()
+    return result
+
+
+def report(results, pair):
+    rs = [json.loads(p.read_text()) for p in sorted(Path(results).glob(f"{pair}_seed*.json"),
+                                                     key=lambda p: int(p.stem.split("seed")[1]))]
+    if not rs:
+        return "no results"
+    lines = [f"`{pair}`: D*'s own stationary transitions (s' = s, true reward "
+             f"{rs[0]['stationary_reward']:.2f}) looked up again by the transition lookup, per "
+             "scope of Eq. 15's neighbours. r_hat - sd: what reward_penalty=1 pays; own ball: "
+             "the share that Eq. 16 sends to the ball holding the transition; radius: of the "
+             "balls it picks, against the median ball's.", "",
+             "| seed | stationary | " + " | ".join(f"{s}: r_hat, r_hat - sd, share > 0" for s in SCOPES)
+             + " | ball: own ball | ball: radius picked / median |",
+             "|---:|---:|" + "---|" * len(SCOPES) + "---:|---:|"]
+    for r in rs:
+        cells = [f"{r[s]['r_hat']:+.3f}, {r[s]['penalised']:+.3f}, {r[s]['paid_above_0']:.2f}" for s in SCOPES]
+        lines.append(f"| {r['seed']} | {r['stationary']} | " + " | ".join(cells)
+                     + f" | {r['ball']['own_ball']:.2f} | {r['ball']['picked_radius']:.2f} / "
+                       f"{r['ball']['median_radius']:.2f} |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--pair", default="large-start-ppo", choices=sorted(PAIRS))
+    parser.add_argument("--seeds", type=int, default=20, help="the end seed (exclusive)")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer",
+                        help="rl_transfer's cache of stage 1 checkpoints")
+    parser.add_argument("--results", type=Path, default=HERE / "results" / "stationary_lookup")
+    parser.add_argument("--section", default="stationary_lookup", help="the RESULTS.md section")
+    parser.add_argument("--report", action="store_true", help="only build the table")
+    args = parser.parse_args()
+    _provenance()
+    for seed in [] if args.report else range(args.first_seed, args.seeds):
+        path = args.results / f"{args.pair}_seed{seed}.json"
+        if not path.exists():
+            _write(path, run_seed(args.pair, seed, args.cache))
+    text = report(args.results, args.pair)
+    print(text)
+    replace_section(args.section, "What the transition lookup pays a move into a wall: "
+                    "`python benchmarks/stationary_lookup.py`", text)
+
+
+if __name__ == "__main__":
+    main()
