@@ -144,6 +144,13 @@ def _rss(r):
     return ", ".join(f"{k} {v / 1024:.2f}" for k, v in r["peak_rss_mib"].items())
 
 
+def _seconds(r):
+    """Fit and labels of all rows; for the on-disk run, predict of the sampled rows."""
+    if "wall_s" in r:
+        return f"{r['wall_s']:.1f}"
+    return f"sample of {r['sample']:,}: {r['predict_sample_s']:.1f}"
+
+
 def report(results):
     lines = ["| run | rows | block | workers | balls | clusters | fit s | fit + labels s | ARI | "
              "peak RSS GiB per process |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
@@ -151,7 +158,7 @@ def report(results):
         ari = r.get("ari_vs_in_memory", r.get("ari_vs_truth_sample"))
         lines.append(f"| {r['kind']} | {r['n']:,} | {r.get('block', '')} | {r.get('workers', '')} | "
                      f"{r.get('balls', '')} | {r.get('clusters', '')} | {r.get('fit_s', r.get('wall_s')):.1f} | "
-                     f"{r.get('wall_s', float('nan')):.1f} | {'' if ari is None else f'{ari:.4f}'} | {_rss(r)} |")
+                     f"{_seconds(r)} | {'' if ari is None else f'{ari:.4f}'} | {_rss(r)} |")
     return "\n".join(lines + ["", "ARI: of the dask labels against the in-memory fit's, or "
                               "against the generating blobs on a sample of rows (on disk); "
                               "settings: " + json.dumps(results[0]["params"]) + "; the Dask "

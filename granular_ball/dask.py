@@ -29,8 +29,8 @@ class DaskGranularBallClustering(GranularBallClustering):
     ``max_balls``).
 
     ``fit`` splits every block of rows into balls on the workers, merges all the balls on the
-    client (their memory is that of the balls: about one ball per 6 rows at the defaults, unless
-    ``max_balls`` bounds them) and sets ``labels_``, a lazy dask array: each row's cluster by Eq. 16 over the merged balls
+    client (their memory is that of the balls: about one ball per 6 rows at the defaults, up to
+    ``max_balls``) and sets ``labels_``, a lazy dask array: each row's cluster by Eq. 16 over the merged balls
     (the in-memory fit labels a row by the ball it was split into; the two agree but for rows
     between balls). ``predict`` of a dask array is lazy too, of a NumPy array eager. A block's
     balls never take rows of another block, so blocks of a few hundred rows make wide balls
@@ -39,11 +39,13 @@ class DaskGranularBallClustering(GranularBallClustering):
 
     Parameters
     ----------
-    max_balls : int or None, default=None
-        The most balls the client merges (its memory and time grow with them). A block of
-        ``r`` of the ``n`` rows keeps at most ``max(1, floor(max_balls * r / n))`` balls: where
-        its split makes more, they are split again as weighted rows at a larger capacity until
-        few enough remain (``balls.coarsened``), on its worker. None: every ball is kept.
+    max_balls : int or None, default=1_000_000
+        The most balls the client merges (its memory and time grow with them: 1e6 balls take
+        under 1 GiB there). A block of ``r`` of the ``n`` rows keeps at most
+        ``max(1, floor(max_balls * r / n))`` balls: where its split makes more, they are split
+        again as weighted rows at a larger capacity until few enough remain
+        (``balls.coarsened``), on its worker. At the defaults a block makes about one ball per
+        6 rows, so the bound acts from about 6e6 rows on. None: every ball is kept.
     The other parameters are ``GranularBallClustering``'s.
 
     Attributes
@@ -61,7 +63,7 @@ class DaskGranularBallClustering(GranularBallClustering):
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
                  graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
-                 predict_eps=0.0, max_balls=None):
+                 predict_eps=0.0, max_balls=1_000_000):
         super().__init__(min_capacity, capacity_mode, split_test, split_iterations, merge,
                          min_cluster_size, graph_neighbors, graph_eps, n_clusters, predict_eps)
         self.max_balls = max_balls

@@ -80,9 +80,10 @@ def test_max_balls_bounds_the_merged_balls(client):
         labels = model.labels_.compute()
         assert adjusted_rand_score(labels, full.labels_.compute()) > 0.99
         assert adjusted_rand_score(labels, Y) > 0.99
-    roomy = DaskGranularBallClustering(max_balls=2 * full.balls_.n_balls).fit(dX)  # every block's share
-    np.testing.assert_array_equal(roomy.balls_.centers, full.balls_.centers)
-    np.testing.assert_array_equal(roomy.labels_.compute(), full.labels_.compute())
+    for roomy_bound in (None, 2 * full.balls_.n_balls):       # above every block's balls
+        roomy = DaskGranularBallClustering(max_balls=roomy_bound).fit(dX)
+        np.testing.assert_array_equal(roomy.balls_.centers, full.balls_.centers)
+        np.testing.assert_array_equal(roomy.labels_.compute(), full.labels_.compute())
     assert DaskGranularBallClustering(max_balls=3).fit(dX).balls_.n_balls == 4   # one per block
 
 
