@@ -8,13 +8,16 @@ depend on how the rows are cut.
 import numpy as np
 from numba import njit
 
-from ._kdtree import nearest_ratio_ball
+from ._kdtree import leaf_of, nearest_ratio_ball
 from ._tree import knn_in_cluster, scan_ball
 
 SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
 SCOPE_GLOBAL = 2
 _NO_ROW = np.iinfo(np.int64).max    # the index of an empty slot in a k-best list
+# assign_balls searches rows in the order of their k-d tree leaf from this many features on;
+# in one or two a search is too cheap for the reordering to pay (benchmarks/RESULTS.md, Queries)
+ORDERED_FROM_FEATURES = 3
 
 
 @njit(cache=True)
@@ -29,11 +32,21 @@ def _load_row(Q, i, q):
 def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
     (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth; with ``shrink`` =
-    1 / (1 + eps) < 1, a ball within 1 + eps of the smallest ratio."""
+    1 / (1 + eps) < 1, a ball within 1 + eps of the smallest ratio. From
+    ``ORDERED_FROM_FEATURES`` features on, the rows are searched grouped by the tree leaf they
+    descend to (``_kdtree.leaf_of``), so that one search finds the nodes the one before left
+    in the cache; each answer is the same in any order."""
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
-    for i in range(start, stop):
+    order = np.arange(start, stop)
+    if Q.shape[1] >= ORDERED_FROM_FEATURES:
+        leaf = np.empty(stop - start, dtype=np.int64)
+        for i in range(start, stop):
+            _load_row(Q, i, q)
+            leaf[i - start] = leaf_of(q, ratio_tree)
+        order = order[np.argsort(leaf, kind="mergesort")]
+    for i in order:
         _load_row(Q, i, q)
         out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
 

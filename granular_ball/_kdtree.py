@@ -189,6 +189,18 @@ def _min_ratio_search(q, tree, use_radii, stack, keys, shrink):
 
 
 @njit(cache=True)
+def leaf_of(q, tree):
+    """The leaf that q descends to, at each node into the child whose box is nearer (the left
+    one on a tie): a cell of the space, for grouping nearby queries."""
+    left, right, box_min, box_max = tree[0], tree[1], tree[4], tree[5]
+    t = 0
+    while left[t] >= 0:
+        a, c = left[t], right[t]
+        t = a if _box_distance(q, box_min, box_max, a) <= _box_distance(q, box_min, box_max, c) else c
+    return t
+
+
+@njit(cache=True)
 def nearest_ratio_ball(q, tree, stack, keys, shrink):
     """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties (with
     ``shrink`` < 1, one within 1 / shrink of the smallest ratio; ``_min_ratio_search``).

@@ -10,6 +10,7 @@ from helpers import ball_sets, canonical, same_partition
 from granular_ball import (
     GranularBallClustering,
     GranularBallRegressor,
+    _assign,
     _density,
     _kdtree,
     _tree,
@@ -391,6 +392,23 @@ def test_assignment_matches_reference(kind, n, d, eta, leaf_size, monkeypatch):
     np.testing.assert_array_equal(gbc.predict(Q), balls.ball_labels[expected])
     np.testing.assert_array_equal(gbc.predict_ball(Q.astype(np.float32)),
                                   ref.assign(Q.astype(np.float32), balls.centers, balls.radii))
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_assignment_in_leaf_order_answers_each_row_as_alone(d):
+    """From ORDERED_FROM_FEATURES features on, assign_balls searches its rows grouped by their
+    tree leaf: over 10,000 queries (two threads' ranges) the answers are the reference's, and
+    those of the same rows reversed and one by one."""
+    assert d >= _assign.ORDERED_FROM_FEATURES
+    X = random_data("blobs", 6000, d, seed=21)
+    gbc = GranularBallClustering().fit(X)
+    balls = gbc.balls_
+    Q = np.vstack([random_data("blobs", 9000, d, seed=22) * 1.2, X[:1000]])
+    got = gbc.predict_ball(Q)
+    np.testing.assert_array_equal(got, ref.assign(Q, balls.centers, balls.radii))
+    np.testing.assert_array_equal(gbc.predict_ball(Q[::-1]), got[::-1])
+    np.testing.assert_array_equal([gbc.predict_ball(Q[i:i + 1])[0] for i in range(0, len(Q), 97)],
+                                  got[::97])
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
