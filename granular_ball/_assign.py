@@ -15,9 +15,11 @@ SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
 SCOPE_GLOBAL = 2
 _NO_ROW = np.iinfo(np.int64).max    # the index of an empty slot in a k-best list
-# assign_balls searches rows in the order of their k-d tree leaf from this many features on;
-# in one or two a search is too cheap for the reordering to pay (benchmarks/RESULTS.md, Queries)
+# assign_balls searches rows in the order of their k-d tree leaf from this many features on,
+# block by block (bounded memory); in one or two features a search is too cheap for the
+# reordering to pay (benchmarks/RESULTS.md, Queries)
 ORDERED_FROM_FEATURES = 3
+ORDER_BLOCK = 65536
 
 
 @njit(cache=True)
@@ -33,22 +35,26 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
     (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth; with ``shrink`` =
     1 / (1 + eps) < 1, a ball within 1 + eps of the smallest ratio. From
-    ``ORDERED_FROM_FEATURES`` features on, the rows are searched grouped by the tree leaf they
-    descend to (``_kdtree.leaf_of``), so that one search finds the nodes the one before left
-    in the cache; each answer is the same in any order."""
+    ``ORDERED_FROM_FEATURES`` features on, the rows of each block of ``ORDER_BLOCK`` are
+    searched grouped by the tree leaf they descend to (``_kdtree.leaf_of``), so that one
+    search finds the nodes the one before left in the cache; each answer is the same in any
+    order."""
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
-    order = np.arange(start, stop)
-    if Q.shape[1] >= ORDERED_FROM_FEATURES:
-        leaf = np.empty(stop - start, dtype=np.int64)
-        for i in range(start, stop):
+    ordered = Q.shape[1] >= ORDERED_FROM_FEATURES
+    leaf = np.empty(min(ORDER_BLOCK, max(stop - start, 0)), dtype=np.int64)
+    for first in range(start, stop, ORDER_BLOCK):
+        last = min(first + ORDER_BLOCK, stop)
+        order = np.arange(first, last)
+        if ordered:
+            for i in range(first, last):
+                _load_row(Q, i, q)
+                leaf[i - first] = leaf_of(q, ratio_tree)
+            order = order[np.argsort(leaf[:last - first], kind="mergesort")]
+        for i in order:
             _load_row(Q, i, q)
-            leaf[i - start] = leaf_of(q, ratio_tree)
-        order = order[np.argsort(leaf, kind="mergesort")]
-    for i in order:
-        _load_row(Q, i, q)
-        out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
+            out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
 
 
 @njit(cache=True, nogil=True)

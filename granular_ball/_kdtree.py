@@ -232,8 +232,8 @@ def nearest_other_part(tree, part, n_parts, skip):
     """Per part of the centres (``part``: each ball's, 0 .. n_parts - 1), its nearest pair of
     centres (i, j), i in the part and j in another: the distances ``best`` (n_parts,) and the
     pairs ``pair`` (n_parts, 2) as (min(i, j), max(i, j)), the smallest such pair among equal
-    distances (inf and -1 for ``skip``, a part left out). ``tree`` is ``build``'s over the
-    centres (radii unused).
+    distances (inf and -1 for ``skip``, the one part left out, 0 <= skip < n_parts). ``tree``
+    is ``build``'s over the centres (radii unused).
 
     Exact, and leaf by leaf rather than centre by centre: each leaf of the tree searches it
     once, skipping the nodes whose centres all lie in the leaf's one part and those farther
@@ -296,7 +296,8 @@ def nearest_other_part(tree, part, n_parts, skip):
                         continue
                     d = _dist(center[p], center, s)
                     a, b = min(i, j), max(i, j)
-                    if d < best[c] or (d == best[c] and (a < pair[c, 0] or (a == pair[c, 0] and b < pair[c, 1]))):
+                    if d < best[c] or pair[c, 0] < 0 or \
+                            (d == best[c] and (a < pair[c, 0] or (a == pair[c, 0] and b < pair[c, 1]))):
                         best[c] = d
                         pair[c, 0] = a
                         pair[c, 1] = b

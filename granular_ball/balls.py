@@ -264,13 +264,14 @@ def coarsened(summaries, max_balls, min_capacity, capacity_mode="reject", split_
     """At most ``max_balls`` balls summarising ``summaries`` (``BallSummaries`` or
     ``GranularBalls``): those balls split again as rows, each at its centre weighing its mass
     (``split_with_summaries``), at a capacity of ``min_capacity`` times the factor by which
-    they are too many, doubled until few enough remain. Mass is kept; each new ball's centre
+    they are too many (at least their total mass over ``max_balls``), doubled until few enough
+    remain. Mass is kept; each new ball's centre
     is the mass-weighted mean of the old centres it holds. Balls already few enough are
     returned as they are (as ``BallSummaries``)."""
     if summaries.n_balls <= max_balls:
         return BallSummaries.joined([summaries])
     empty = np.empty((0, summaries.centers.shape[1]))
-    capacity = int(np.ceil(min_capacity * summaries.n_balls / max_balls))
+    capacity = int(np.ceil(max(min_capacity * summaries.n_balls, summaries.masses.sum()) / max_balls))
     while True:
         coarse, _ = split_with_summaries(summaries, empty, capacity, capacity_mode, split_test,
                                          split_iterations)

@@ -40,9 +40,10 @@ class DaskGranularBallClustering(GranularBallClustering):
     Parameters
     ----------
     max_balls : int or None, default=1_000_000
-        The most balls the client merges (its memory and time grow with them: 1e6 balls take
-        under 1 GiB there). A block of ``r`` of the ``n`` rows keeps at most
-        ``max(1, floor(max_balls * r / n))`` balls: where its split makes more, they are split
+        A bound on the balls the client merges (its memory and time grow with them: 1e6 balls
+        took under 1 GiB there): a block of ``r`` of the ``n`` rows keeps at most
+        ``max(1, floor(max_balls * r / n))`` balls, so the client merges at most
+        max(max_balls, the number of blocks). Where a block's split makes more, they are split
         again as weighted rows at a larger capacity until few enough remain
         (``balls.coarsened``), on its worker. At the defaults a block makes about one ball per
         6 rows, so the bound acts from about 6e6 rows on. None: every ball is kept.
@@ -89,6 +90,9 @@ class DaskGranularBallClustering(GranularBallClustering):
                              f"density: it needs merge='density', got merge={self.merge!r}.")
         X = _rows(X)
         self.n_features_in_, self.scale_exponent_ = X.shape[1], 0
+        if self.max_balls is not None and np.isnan(X.shape[0]):
+            raise ValueError("max_balls shares the balls among the blocks by their rows: it "
+                             "needs known block sizes (X.compute_chunk_sizes()).")
         blocks = X.to_delayed().ravel()
         if sample_weight is None:
             weights = [None] * len(blocks)
@@ -97,12 +101,9 @@ class DaskGranularBallClustering(GranularBallClustering):
             if w.ndim != 1 or w.shape[0] != X.shape[0]:
                 raise ValueError(f"sample_weight.shape == {w.shape}, expected ({X.shape[0]},)")
             weights = w.rechunk((X.chunks[0],)).to_delayed().ravel()
-        if self.max_balls is not None and np.isnan(X.shape[0]):
-            raise ValueError("max_balls shares the balls among the blocks by their rows: it "
-                             "needs known block sizes (X.compute_chunk_sizes()).")
         params = _plain_params(self)
-        shares = [None if self.max_balls is None else max(1, self.max_balls * rows // X.shape[0])
-                  for rows in X.chunks[0]]
+        shares = [None if self.max_balls is None or rows == 0 else
+                  max(1, self.max_balls * rows // X.shape[0]) for rows in X.chunks[0]]
         parts = dask.compute(*[dask.delayed(_block_balls)(block, weight, params, share)
                                for block, weight, share in zip(blocks, weights, shares)])
         blocks_balls = [summaries for summaries, _ in parts if summaries is not None]

@@ -85,6 +85,11 @@ def test_max_balls_bounds_the_merged_balls(client):
         np.testing.assert_array_equal(roomy.balls_.centers, full.balls_.centers)
         np.testing.assert_array_equal(roomy.labels_.compute(), full.labels_.compute())
     assert DaskGranularBallClustering(max_balls=3).fit(dX).balls_.n_balls == 4   # one per block
+    w = np.random.default_rng(1).integers(0, 3, len(X)).astype(float)
+    w[:3000] = 0.0                                                # a block of no weight
+    weighted = DaskGranularBallClustering(max_balls=400).fit(dX, sample_weight=da.from_array(w, chunks=3000))
+    assert weighted.balls_.n_balls <= 400 and weighted.balls_.masses.sum() == w.sum()
+    assert adjusted_rand_score(weighted.labels_.compute()[w > 0], Y[w > 0]) > 0.99
 
 
 def test_bad_input_is_refused_by_name(client):
@@ -95,6 +100,10 @@ def test_bad_input_is_refused_by_name(client):
         DaskGranularBallClustering(max_balls=0).fit(dX)
     with pytest.raises(ValueError, match="known block sizes"):
         DaskGranularBallClustering(max_balls=100).fit(dX[dX[:, 0] > 0])
+    with pytest.raises(ValueError, match="known block sizes"):
+        DaskGranularBallClustering().fit(dX[dX[:, 0] > 0], sample_weight=da.ones(len(X), chunks=4000))
+    with pytest.raises(ValueError, match="no row of positive weight"):
+        DaskGranularBallClustering().fit(da.from_array(X[:0], chunks=(1, 3)))
     with pytest.raises(ValueError, match="2-D"):
         DaskGranularBallClustering().fit(da.from_array(X[:, 0], chunks=4000))
     with pytest.raises(ValueError, match=r"sample_weight.shape == \(10,\)"):

@@ -195,17 +195,22 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
                                                (250, 5, 3, True), (120, 3, 120, True)])
 def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid):
     """_kdtree.nearest_other_part against all pairs: per part, the nearest pair of centres to
-    another part, the smallest pair (min, max) among equal distances (integer grids tie often
-    and repeat centres across parts); the skipped part gets none."""
+    another part, the smallest pair (min, max) among equal distances (integer grids, with
+    parts drawn at random, tie often and repeat centres across parts; on Gaussian centres the
+    parts are slabs of the space, whose nodes the search skips whole); the skipped part, the
+    largest, gets none."""
     rng = np.random.default_rng(m + d)
     centers = (rng.integers(0, 4, size=(m, d)) if grid else rng.normal(size=(m, d))).astype(np.float64)
     part = rng.integers(0, n_parts, m)
     part[:n_parts] = np.arange(n_parts)                  # every part holds a centre
+    if not grid:                     # parts that are regions of the space, as the graph's are
+        part = np.argsort(np.argsort(centers[:, 0]))[:m] * n_parts // m
+    skip = int(np.argmax(np.bincount(part)))
     tree = _kdtree.build(centers, np.zeros(m), 8, _kdtree.node_count(m, 8))
-    best, pair = _kdtree.nearest_other_part(tree, part, n_parts, 0)
+    best, pair = _kdtree.nearest_other_part(tree, part, n_parts, skip)
     dist = np.sqrt(((centers[:, None] - centers[None]) ** 2).sum(-1))
-    assert best[0] == np.inf and tuple(pair[0]) == (-1, -1)
-    for p in range(1, n_parts):
+    assert best[skip] == np.inf and tuple(pair[skip]) == (-1, -1)
+    for p in set(range(n_parts)) - {skip}:
         inside, others = np.flatnonzero(part == p), np.flatnonzero(part != p)
         expected = min((dist[i, j], min(i, j), max(i, j)) for i in inside for j in others)
         assert best[p] == pytest.approx(expected[0], rel=1e-12, abs=1e-12)
@@ -409,6 +414,9 @@ def test_assignment_in_leaf_order_answers_each_row_as_alone(d):
     np.testing.assert_array_equal(gbc.predict_ball(Q[::-1]), got[::-1])
     np.testing.assert_array_equal([gbc.predict_ball(Q[i:i + 1])[0] for i in range(0, len(Q), 97)],
                                   got[::97])
+    many = np.tile(Q, (15, 1))                 # several ORDER_BLOCK blocks in each thread's range
+    assert len(many) > 2 * _assign.ORDER_BLOCK
+    np.testing.assert_array_equal(gbc.predict_ball(many), np.tile(got, 15))
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)

@@ -74,7 +74,8 @@ def test_a_chunk_is_split_with_the_balls_before_as_weighted_rows():
 def test_coarsened_balls_are_few_enough_and_keep_the_mass(max_balls):
     """coarsened against its definition: the balls split again as weighted rows
     (split_with_summaries, no new rows) at the first capacity, doubling from min_capacity times
-    the excess, that leaves at most max_balls; the balls themselves when few enough."""
+    the excess (or the mass over max_balls), that leaves at most max_balls; the balls
+    themselves when few enough."""
     X = random_data("blobs", 2000, 3, seed=34)
     w = np.random.default_rng(6).uniform(0.5, 2.0, len(X))
     balls = split_into_balls(X, 10, "freeze", "dm", 3, w)
@@ -87,7 +88,7 @@ def test_coarsened_balls_are_few_enough_and_keep_the_mass(max_balls):
         np.testing.assert_array_equal(coarse.radii, balls.radii)
         return
     empty = np.empty((0, 3))
-    capacity = int(np.ceil(10 * balls.n_balls / max_balls))
+    capacity = int(np.ceil(max(10 * balls.n_balls, w.sum()) / max_balls))
     while (ref := split_with_summaries(balls, empty, capacity, "freeze", "dm", 3)[0]).n_balls > max_balls:
         capacity *= 2
     np.testing.assert_array_equal(coarse.centers, ref.centers)
