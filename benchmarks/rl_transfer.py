@@ -306,6 +306,12 @@ def _stage1_vae(cache, checkpoint, settings):
     return _cached_stage1(cache, build)
 
 
+def stage1_cache(cache, pair, pretrain_steps):
+    """Where a pair's stage 1s of ``pretrain_steps`` steps are cached, one per seed
+    (``stage1_dir``): for any stage 2 budget, since stage 1 does not read it."""
+    return Path(cache) / f"{pair}_{pretrain_steps / 1000:g}k"
+
+
 def stage1_dir(stage1_cache, seed, vae_row=None):
     """Where a seed's stage 1 is cached: the backbone's, or that of a row with other VAE settings."""
     return Path(stage1_cache) / ("stage1" if vae_row is None else f"stage1-{vae_row}") / f"seed{seed}"
@@ -985,17 +991,17 @@ def main():
             default = PAIRS[pair][1]
             steps = (args.pretrain_steps or default[0], args.finetune_steps or default[1])
             tag = f"{pair}_{steps[0] / 1000:g}k+{steps[1] / 1000:g}k"
-            stage1_cache = args.cache / f"{pair}_{steps[0] / 1000:g}k"
+            stage1s = stage1_cache(args.cache, pair, steps[0])
             for row in args.rows:
                 for seed in range(args.first_seed, args.seeds):
                     path = args.results / tag / row / f"seed{seed}.json"
                     if path.exists():
-                        _complete(path, row, seed, args.cache / tag, stage1_cache)
+                        _complete(path, row, seed, args.cache / tag, stage1s)
                         continue
                     zero_shot = args.results / tag / "zero-shot" / f"seed{seed}.json"
                     curve = json.loads(zero_shot.read_text())["curve"] if zero_shot.exists() else None
                     try:
-                        result = run_one(pair, row, seed, steps, args.cache / tag, stage1_cache, curve)
+                        result = run_one(pair, row, seed, steps, args.cache / tag, stage1s, curve)
                     except OtherStage1 as error:
                         print(error, flush=True)
                         continue

@@ -27,7 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
-from rl_transfer import EPISODES, EVAL_SEED, PAIRS, _curve, _provenance, _stage1, _write, stage1_dir
+from rl_transfer import (EPISODES, EVAL_SEED, PAIRS, _curve, _provenance, _stage1, _write, stage1_cache,
+                         stage1_dir)
 
 from gbrl_adapter import Config, Trainer, evaluate
 from gbrl_adapter.diagnostics import stage1_states
@@ -48,7 +49,7 @@ def run_seed(seed, steps, cache, tmp):
     """The seed's stage 1 and each of ``VARIANTS`` after ``steps`` more steps."""
     settings, (pre, _) = PAIRS[PAIR]
     config = Config(seed=seed, pretrain_steps=pre, finetune_steps=steps, **settings)
-    stage1 = stage1_dir(Path(cache) / f"{PAIR}_{pre / 1000:g}k", seed)
+    stage1 = stage1_dir(stage1_cache(cache, PAIR, pre), seed)
     checkpoint, _ = _stage1(stage1, config)
     start = Trainer.load(checkpoint)
     states = stage1_states(start)

@@ -21,9 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import replace_section
-from rl_transfer import PAIRS, _provenance, _write, stage1_dir
+from rl_transfer import PAIRS, _provenance, _stage1, _write, stage1_cache, stage1_dir
 
-from gbrl_adapter import Trainer
+from gbrl_adapter import Config, Trainer
 
 HERE = Path(__file__).resolve().parent
 SCOPES = ("ball", "cluster", "global")
@@ -31,12 +31,14 @@ SCOPES = ("ball", "cluster", "global")
 
 def run_seed(pair, seed, cache):
     settings, (pre, _) = PAIRS[pair]
-    stage1 = stage1_dir(Path(cache) / f"{pair}_{pre / 1000:g}k", seed)
-    trainer = Trainer.load(stage1 / "checkpoint.pt", overrides={"reward_lookup": "transition"})
+    checkpoint, _ = _stage1(stage1_dir(stage1_cache(cache, pair, pre), seed),
+                            Config(seed=seed, pretrain_steps=pre, **settings))
+    trainer = Trainer.load(checkpoint, overrides={"reward_lookup": "transition"})
     n = trainer.stage1_size
-    data = {key: value[:n] for key, value in trainer.dstar.arrays().items()}
-    approximator = trainer.approximator.fit_transitions(data["obs"], data["next_obs"], data["rewards"])
+    trainer.fit_transitions(n)
+    approximator = trainer.approximator
     regressor = approximator.reward_regressor
+    data = {key: value[:n] for key, value in trainer.dstar.arrays().items()}
     stationary = np.all(data["next_obs"] == data["obs"], axis=1)
     queries = approximator.transition_encoder.encode(data["obs"][stationary], data["next_obs"][stationary])
     result = {"pair": pair, "seed": seed, "samples": n, "stationary": int(stationary.sum()),

@@ -265,9 +265,8 @@ def coarsened(summaries, max_balls, min_capacity, capacity_mode="reject", split_
     ``GranularBalls``): those balls split again as rows, each at its centre weighing its mass
     (``split_with_summaries``), at a capacity of ``min_capacity`` times the factor by which
     they are too many (at least their total mass over ``max_balls``), doubled until few enough
-    remain. Mass is kept; each new ball's centre
-    is the mass-weighted mean of the old centres it holds. Balls already few enough are
-    returned as they are (as ``BallSummaries``)."""
+    remain. Mass is kept; each new ball's centre is the mass-weighted mean of the old centres
+    it holds. Balls already few enough are returned as they are (as ``BallSummaries``)."""
     if summaries.n_balls <= max_balls:
         return BallSummaries.joined([summaries])
     empty = np.empty((0, summaries.centers.shape[1]))
