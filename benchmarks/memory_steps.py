@@ -50,23 +50,22 @@ def worker(n, d, dtype):
     points = np.array(X, order="C", copy=True)
     order = np.arange(n, dtype=np.int64)
     mark("working copy of the rows and their order")
-    tree = B.split_tree(points, order, est.min_capacity, B.CAPACITY_MODES[est.capacity_mode],
-                        B.SPLIT_TESTS[est.split_test], est.split_iterations)
+    tree = list(B.split_tree(points, order, est.min_capacity, B.CAPACITY_MODES[est.capacity_mode],
+                             B.SPLIT_TESTS[est.split_test], est.split_iterations))
     release_free_memory()
     mark("split tree (Algorithm 2's levels)")
-    parts = B._leaves_last(n, *tree)
-    mark("tree renumbered, leaves last")
+    parts = B._leaves_last(n, tree)
+    mark("tree renumbered, leaves last, array by array")
     balls = B.GranularBalls(points, order, *parts)
-    del tree, parts
+    del parts
     release_free_memory()
-    mark("GranularBalls (bounds, runs), the tree's old copy freed")
+    mark("GranularBalls (runs of repeated rows)")
     est._merge(balls, float(n))
     mark("density merge")
     est.balls_ = balls
     labels = est._row_labels(balls, X, None)
     mark("labels of the rows")
-    model = sum(v.nbytes for k, v in vars(balls).items() if isinstance(v, np.ndarray)
-                and k != "centers") + labels.nbytes                # centers: a view of tree_center
+    model = sum(v.nbytes for v in vars(balls).values() if isinstance(v, np.ndarray)) + labels.nbytes
     print(json.dumps({"n": n, "d": d, "dtype": dtype, "balls": balls.n_balls, "steps": steps,
                       "model_bytes_per_row": model / n, "input_bytes_per_row": size / n}))
 

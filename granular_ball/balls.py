@@ -12,6 +12,7 @@ from ._parallel import run_parts, thread_count
 
 RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
 BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
+POSITION_BLOCK = 1 << 18  # positions per step of ``GranularBalls._scatter``
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
 SPLIT_TESTS = {"dm": _split.SPLIT_TEST_DM, "none": _split.SPLIT_TEST_NONE}
 
@@ -79,7 +80,8 @@ class GranularBalls(_RatioSearch):
         ``tree_right`` (-1 at a leaf), bounding spheres ``tree_center`` with ``tree_bound``
         (around the rows) or ``tree_center_bound`` (around the ball centres),
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
-        node) and ``tree_cluster`` (the cluster all balls below a node share, else -1).
+        node) and ``tree_cluster`` (the cluster all balls below a node share, else -1); the
+        last three are derived on first use (the default fit needs none of them).
     ratio_tree, ratio_depth : tuple of ndarray, int
         Eq. 16's search (``_RatioSearch``).
     """
@@ -98,23 +100,37 @@ class GranularBalls(_RatioSearch):
         self.tree_center = tree_center
         self.tree_bound = tree_bound
         self.tree_ball = tree_ball
-        self.leaves = np.flatnonzero(tree_ball >= 0)
-        self.centers = tree_center[self.leaves[0]:]     # a view: the leaves come last
-        self.tree_center_bound = _tree.center_bound(tree_left, tree_right, tree_center, tree_ball)
-        self.tree_max_u = _tree.subtree_max(tree_left, tree_right, self._on_leaves(radii, 0.0))
         self.tree_depth = int(_tree.tree_depth(tree_left, tree_right))
         self.run_ptr, self.run_start = _row_runs(points, order, offsets)
         self.set_labels(np.zeros(self.n_balls, dtype=np.int64))
 
-    def __getstate__(self):
-        state = dict(self.__dict__)
-        del state["centers"]                          # a view of tree_center, not pickled twice
-        return state
+    @property
+    def first_leaf(self):
+        """Node id of ball 0: the M leaves are the tree's last nodes, in ball order."""
+        return self.tree_left.shape[0] - self.offsets.shape[0] + 1
+
+    @property
+    def centers(self):
+        """The ball centres, a view of ``tree_center``."""
+        return self.tree_center[self.first_leaf:]
+
+    @cached_property
+    def tree_center_bound(self):
+        return _tree.center_bound(self.tree_left, self.tree_right, self.tree_center, self.tree_ball)
+
+    @cached_property
+    def tree_max_u(self):
+        return _tree.subtree_max(self.tree_left, self.tree_right, self._on_leaves(self.radii, 0.0))
+
+    @cached_property
+    def tree_cluster(self):
+        return _tree.subtree_common(self.tree_left, self.tree_right,
+                                    self._on_leaves(self.ball_labels, -1))
 
     def __setstate__(self, state):
+        for name in ("centers", "leaves"):            # pickled before they were derived
+            state.pop(name, None)
         self.__dict__.update(state)
-        if "centers" not in state:
-            self.centers = self.tree_center[self.leaves[0]:]
         if "run_ptr" not in state:                    # pickled before the runs existed
             self.__dict__.pop("identical", None)
             self.run_ptr, self.run_start = _row_runs(self.points, self.order, self.offsets)
@@ -123,14 +139,14 @@ class GranularBalls(_RatioSearch):
 
     def _on_leaves(self, ball_values, fill):
         out = np.full(self.tree_left.shape[0], fill, dtype=ball_values.dtype)
-        out[self.leaves] = ball_values
+        out[self.first_leaf:] = ball_values
         return out
 
     def set_labels(self, ball_labels):
-        """Attach the cluster of each ball, and the summaries the scoped searches use."""
+        """Attach the cluster of each ball, and the summaries the scoped searches use
+        (``tree_cluster`` derived again on first use)."""
         self.ball_labels = ball_labels
-        self.tree_cluster = _tree.subtree_common(
-            self.tree_left, self.tree_right, self._on_leaves(ball_labels, -1))
+        self.__dict__.pop("tree_cluster", None)
         self.cluster_sizes = np.bincount(ball_labels, weights=self.sizes).astype(np.int64)
 
     @property
@@ -191,18 +207,25 @@ class GranularBalls(_RatioSearch):
         """Input row indices of the rows in ``ball``."""
         return self.order[self.offsets[ball]:self.offsets[ball + 1]]
 
+    def _scatter(self, ball_values, out):
+        """``out[order[p]] = ball_values[ball of position p]`` for every position p, a block of
+        ``POSITION_BLOCK`` positions at a time, so that no array of n values is made for it."""
+        n = self.order.shape[0]
+        for p0 in range(0, n, POSITION_BLOCK):
+            p1 = min(p0 + POSITION_BLOCK, n)
+            ball = np.searchsorted(self.offsets, np.arange(p0, p1), side="right") - 1
+            out[self.order[p0:p1]] = ball_values[ball]
+        return out
+
     def row_balls(self):
         """The ball of each row the balls hold, by the row's id in ``order``."""
-        balls = np.empty(self.order.shape[0], dtype=np.int64)
-        balls[self.order] = np.repeat(np.arange(self.n_balls), self.sizes)
-        return balls
+        return self._scatter(np.arange(self.n_balls), np.empty(self.order.shape[0], dtype=np.int64))
 
     def row_labels(self, n=None):
         """Cluster of each of ``n`` input rows, in input order; -1 for a row no ball holds.
         The default n, the number of rows the balls hold, suits balls over all the input rows."""
-        labels = np.full(self.order.shape[0] if n is None else n, -1, dtype=np.int64)
-        labels[self.order] = np.repeat(self.ball_labels, self.sizes)
-        return labels
+        return self._scatter(self.ball_labels,
+                             np.full(self.order.shape[0] if n is None else n, -1, dtype=np.int64))
 
 
 class BallSummaries(_RatioSearch):
@@ -290,32 +313,42 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     order = (np.arange(X.shape[0], dtype=np.int64) if rows is None
              else np.array(rows, dtype=np.int64, copy=True))
     weights = None if sample_weight is None else np.array(sample_weight, np.float64, copy=True)
-    tree = split_tree(points, order, int(min_capacity), CAPACITY_MODES[capacity_mode],
-                      SPLIT_TESTS[split_test], int(split_iterations), weights)
+    tree = list(split_tree(points, order, int(min_capacity), CAPACITY_MODES[capacity_mode],
+                           SPLIT_TESTS[split_test], int(split_iterations), weights))
     release_free_memory()           # the levels' temporaries (``_memory``)
-    balls = GranularBalls(points, order, *_leaves_last(X.shape[0], *tree), weights)
-    del tree
+    balls = GranularBalls(points, order, *_leaves_last(X.shape[0], tree), weights)
     release_free_memory()           # the tree before it was renumbered
     return balls
 
 
-def _leaves_last(n, lo, left, right, center, radius, bound):
+def _leaves_last(n, tree):
     """The tree over ``n`` rows renumbered: its inner nodes in their order, then its leaves in
     ball order (so parents still come before children, and the ball centres are a view of the
-    tree's). Returns GranularBalls' offsets, radii, left, right, center, bound and tree_ball."""
+    tree's). ``tree`` is ``split_tree``'s arrays as a list, emptied as each is renumbered, so that
+    the old and the new tree exist together one array at a time. Returns GranularBalls'
+    offsets, radii, left, right, center, bound and tree_ball."""
+    lo, left = tree[0], tree[1]
     leaves = np.flatnonzero(left < 0)
     leaves = leaves[np.argsort(lo[leaves], kind="stable")]
     old_id = np.concatenate([np.flatnonzero(left >= 0), leaves])
     new_id = np.empty_like(old_id)
     new_id[old_id] = np.arange(old_id.shape[0])
-    left, right = left[old_id], right[old_id]
+    offsets = np.append(lo[leaves], n)
+    radii = tree[4][leaves]
+    del lo, left
+    tree[0] = tree[4] = None
+
+    def renumbered(key):
+        old, tree[key] = tree[key], None
+        return old[old_id]
+
+    left, right = renumbered(1), renumbered(2)
     inner = left >= 0
     left[inner], right[inner] = new_id[left[inner]], new_id[right[inner]]
     first_leaf = old_id.shape[0] - leaves.shape[0]
     tree_ball = np.arange(old_id.shape[0], dtype=np.int64) - first_leaf
     tree_ball[:first_leaf] = -1
-    offsets = np.append(lo[leaves], n)
-    return offsets, radius[leaves], left, right, center[old_id], bound[old_id], tree_ball
+    return offsets, radii, left, right, renumbered(3), renumbered(5), tree_ball
 
 
 def split_tree(points, order, min_capacity, capacity_mode, split_test, split_iterations,
@@ -351,22 +384,25 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
         k = int(accepted.sum())
         left[accepted] = n_nodes + 2 * np.arange(k)
         right[accepted] = left[accepted] + 1
-        blocks.append({**level, "left": left, "right": right})
+        blocks.append({key: level[key] for key in _TREE_KEYS if key in level})
+        blocks[-1].update(left=left, right=right)
         if k == 0:
             break
         n_nodes += 2 * k
-        level = {"lo": _pairs(level["lo"][accepted], mid[accepted]),
-                 "hi": _pairs(mid[accepted], level["hi"][accepted]),
-                 "center": _pairs(c1[accepted], c2[accepted]),
-                 "radius": _pairs(stats[accepted, 0], stats[accepted, 2]),
-                 "bound": _pairs(stats[accepted, 1], stats[accepted, 3]),
-                 "far": _pairs(fars[accepted, 0], fars[accepted, 1]),
-                 "weight": _pairs(stats[accepted, 4], stats[accepted, 5])}
+        split = np.flatnonzero(accepted)
+        del accepted
+        center = _pairs(c1, c2, split)
+        del c1, c2                     # the widest levels' largest temporaries, freed early
+        level = {"lo": _pairs(level["lo"], mid, split), "hi": _pairs(mid, level["hi"], split),
+                 "center": center, "radius": _pairs(stats[:, 0], stats[:, 2], split),
+                 "bound": _pairs(stats[:, 1], stats[:, 3], split),
+                 "far": _pairs(fars[:, 0], fars[:, 1], split),
+                 "weight": _pairs(stats[:, 4], stats[:, 5], split)}
     # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key.
-    return tuple(np.concatenate([blk.pop(key) for blk in blocks])
-                 for key in ("lo", "left", "right", "center", "radius", "bound"))
+    return tuple(np.concatenate([blk.pop(key) for blk in blocks]) for key in _TREE_KEYS)
 
 
+_TREE_KEYS = ("lo", "left", "right", "center", "radius", "bound")
 _NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far", "weight")
 
 
@@ -382,11 +418,12 @@ def _split_level(points, w, order, level, parts, rules):
     return out
 
 
-def _pairs(first, second):
-    """``first[0], second[0], first[1], second[1], ...`` (along the first axis)."""
-    out = np.empty((2 * first.shape[0],) + first.shape[1:], dtype=first.dtype)
-    out[0::2] = first
-    out[1::2] = second
+def _pairs(first, second, rows):
+    """``first[rows[0]], second[rows[0]], first[rows[1]], second[rows[1]], ...`` (along the first
+    axis), taken straight into the result."""
+    out = np.empty((2 * rows.shape[0],) + first.shape[1:], dtype=first.dtype)
+    np.take(first, rows, axis=0, out=out[0::2], mode="clip")   # "clip": no buffered copy; rows are valid
+    np.take(second, rows, axis=0, out=out[1::2], mode="clip")
     return out
 
 
@@ -496,7 +533,9 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         start, edge_hi, weight, by_weight, balls.masses)
     if ea.shape[0] < m - 1:        # a forest: the graph's parts joined, and the hierarchy again
+        del by_weight, left, right, height, mass
         start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, (ea, eb))
+        release_free_memory()
         by_weight = np.argsort(weight, kind="stable")
         ea, eb, left, right, height, mass = _density.spanning_hierarchy(
             start, edge_hi, weight, by_weight, balls.masses)
@@ -555,14 +594,19 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
         pairs = np.array(list(new), dtype=np.int64).reshape(-1, 2)
         n_parts, part = parts(np.concatenate([forest_a, pairs[:, 0]]),
                               np.concatenate([forest_b, pairs[:, 1]]))
-    # each new pair joins two parts, so it is no edge of the k-nearest graph
-    lo = np.concatenate([np.repeat(np.arange(m, dtype=np.int64), np.diff(start)), pairs[:, 0]])
-    hi = np.concatenate([edge_hi.astype(np.int64), pairs[:, 1]])
-    weight = np.concatenate([weight, np.array(list(new.values()))])
-    by_pair = np.lexsort((hi, lo))
-    start = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(np.bincount(lo, minlength=m), out=start[1:])
-    return start, hi[by_pair].astype(edge_hi.dtype), weight[by_pair]
+    del tree, centers, part, forest_a, forest_b
+    release_free_memory()
+    # Each new pair joins two parts, so it is no edge of the k-nearest graph: it goes into its lo's
+    # group at its place by hi, and the graph's arrays are copied once, not sorted again.
+    pairs = sorted(new)
+    lo = np.array([a for a, _ in pairs], dtype=np.int64)
+    hi = np.array([b for _, b in pairs], dtype=np.int64)
+    at = np.array([start[a] + np.searchsorted(edge_hi[start[a]:start[a + 1]], b) for a, b in pairs],
+                  dtype=np.int64)
+    grown = start.copy()
+    grown[1:] += np.cumsum(np.bincount(lo, minlength=m))
+    return (grown, np.insert(edge_hi, at, hi.astype(edge_hi.dtype)),
+            np.insert(weight, at, np.array([new[p] for p in pairs])))
 
 
 def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):

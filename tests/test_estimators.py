@@ -159,6 +159,39 @@ def test_pickle_round_trip_and_refit_determinism(Est):
             assert np.array_equal(getattr(a.balls_, name), getattr(b.balls_, name))
 
 
+def test_a_model_pickled_with_its_leaves_and_centres_loads_and_answers_the_same():
+    """Models pickled when ``leaves`` and ``centers`` were stored arrays still load."""
+    X = np.random.default_rng(8).normal(size=(600, 3))
+    gbc = GranularBallClustering(min_capacity=5).fit(X)
+    b = gbc.balls_
+    state = pickle.loads(pickle.dumps(b)).__dict__
+    state.update(leaves=np.flatnonzero(b.tree_ball >= 0), centers=b.centers.copy(),
+                 tree_cluster=b.tree_cluster.copy())
+    old = object.__new__(type(b))
+    old.__setstate__(state)
+    assert np.shares_memory(old.centers, old.tree_center)
+    np.testing.assert_array_equal(old.centers, b.centers)
+    clone = pickle.loads(pickle.dumps(gbc))
+    clone.balls_ = old
+    Q = np.random.default_rng(9).normal(size=(50, 3))
+    np.testing.assert_array_equal(clone.predict(Q), gbc.predict(Q))
+    np.testing.assert_array_equal(clone.kneighbors(Q, 4)[1], gbc.kneighbors(Q, 4)[1])
+
+
+def test_new_labels_derive_the_clusters_of_the_tree_again():
+    """``tree_cluster`` is derived on first use and again after ``set_labels``."""
+    from granular_ball._tree import subtree_common
+
+    b = GranularBallClustering(min_capacity=5).fit(np.random.default_rng(10).normal(size=(500, 2))).balls_
+    first = b.tree_cluster.copy()
+    labels = np.arange(b.n_balls) % 3
+    b.set_labels(labels)
+    on_leaves = np.full(b.tree_left.shape[0], -1)
+    on_leaves[b.first_leaf:] = labels
+    np.testing.assert_array_equal(b.tree_cluster, subtree_common(b.tree_left, b.tree_right, on_leaves))
+    assert not np.array_equal(b.tree_cluster, first)
+
+
 def test_merge_balls_refuses_an_unknown_rule():
     from granular_ball.balls import merge_balls, split_into_balls
 
