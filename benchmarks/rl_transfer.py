@@ -532,6 +532,17 @@ def late_success(result):
     return float(curve[curve[:, 0] > (1 - LATE) * curve[:, 0].max(), 1].mean())
 
 
+def stage2_success(result):
+    """Mean 10-episode success over all the row's evaluations in the complex scenario: how soon
+    it learns, a read that a final success at its ceiling leaves open. Zero-shot's policy does
+    not change in stage 2, so its value is its late-training success (``late_success``, the
+    same 10-episode evaluations; its final 30 episodes are another protocol)."""
+    if result["row"] == "zero-shot":
+        return late_success(result)
+    curve = np.asarray(result["curve"], float).reshape(-1, 3)
+    return float(curve[:, 1].mean()) if curve.size else float("nan")
+
+
 def report(results, figures, section="rl_transfer"):
     """Markdown tables from the stored results, and one learning-curve figure per pair
     (``<section>_<pair>.png``)."""
@@ -648,7 +659,8 @@ def _target_lines(rows, measure, what):
     return lines
 
 
-MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success))
+MEASURES = (("final", lambda r: r["complex"]["success"]), ("late-training", late_success),
+            ("whole curve", stage2_success))
 
 
 def _variant(t, name):
@@ -698,7 +710,8 @@ def _headline_lines(by_pair):
                      f"{ablations} | {sum(met)} of {len(met)} | {_variant(t, 'gbrl-halt')} |")
     tests.append(f"\nmeans over the seeds that the zero-shot, GBRL and with-reward rows share; final: "
                  f"the last policy's {EPISODES} greedy episodes, late-training: the mean of the last "
-                 f"{LATE:.0%} of the row's 10-episode evaluations; headroom: with reward beats zero-shot "
+                 f"{LATE:.0%} of the row's 10-episode evaluations, whole curve: the mean of all of them "
+                 "(zero-shot: its late-training success); headroom: with reward beats zero-shot "
                  "by more than the larger sd of the two (only such a pair tests the claim); spread: the "
                  "larger sd of the row and zero-shot; the ablations and stage2_halt=1 over the seeds each shares "
                  "with the row; gbrl-tc: reward_lookup=transition and stage2_bootstrap=critic, gbrl-tcp: "
