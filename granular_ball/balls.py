@@ -64,7 +64,8 @@ class GranularBalls(_RatioSearch):
     offsets : ndarray of shape (M + 1,)
         Ball ``b`` covers positions ``offsets[b]:offsets[b + 1]``.
     centers : ndarray of shape (M, d)
-        Ball centres c, the mean of the ball's rows (Eq. 11), float64.
+        Ball centres c, the mean of the ball's rows (Eq. 11), computed in float64 and kept in
+        the rows' dtype (a view of ``tree_center``).
     radii : ndarray of shape (M,)
         Ball radii u, the mean distance of the ball's rows to its centre (Eq. 11).
     sizes : ndarray of shape (M,)
@@ -116,7 +117,13 @@ class GranularBalls(_RatioSearch):
 
     @cached_property
     def tree_center_bound(self):
-        return _tree.center_bound(self.tree_left, self.tree_right, self.tree_center, self.tree_ball)
+        return _tree.center_bound(self.tree_left, self.tree_right, self._float64_center(),
+                                  self.tree_ball)
+
+    def _float64_center(self):
+        """``tree_center`` in float64 (itself when it is): the kernels over centres alone take
+        float64, so that they compile once."""
+        return np.ascontiguousarray(self.tree_center, dtype=np.float64)
 
     @cached_property
     def tree_max_u(self):
@@ -384,8 +391,9 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
         k = int(accepted.sum())
         left[accepted] = n_nodes + 2 * np.arange(k)
         right[accepted] = left[accepted] + 1
-        blocks.append({key: level[key] for key in _TREE_KEYS if key in level})
-        blocks[-1].update(left=left, right=right)
+        center, bound = _stored_spheres(level["center"], level["bound"], points.dtype)
+        blocks.append({"lo": level["lo"], "left": left, "right": right, "center": center,
+                       "radius": level["radius"], "bound": bound})
         if k == 0:
             break
         n_nodes += 2 * k
@@ -403,6 +411,16 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
 
 
 _TREE_KEYS = ("lo", "left", "right", "center", "radius", "bound")
+
+
+def _stored_spheres(center, bound, dtype):
+    """A level's node spheres as the tree keeps them: the centres (computed in float64) in the
+    rows' ``dtype``, each bound grown by the distance its centre moved in the rounding, so
+    that the sphere around the stored centre still holds the node's rows."""
+    if dtype == np.float64:
+        return center, bound
+    stored = center.astype(dtype)
+    return stored, bound + np.sqrt(np.sum((center - stored) ** 2, axis=1))
 _NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far", "weight")
 
 
@@ -437,8 +455,9 @@ def merge_overlapping(balls, radius_scale=1.0, workers=None):
     min_u = _tree.subtree_min(b.tree_left, b.tree_right, b._on_leaves(radii, np.inf))
     max_u = b.tree_max_u * radius_scale
     first, stop = _tree.subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
-    tree = _merge.CentreTree(b.tree_left, b.tree_right, b.tree_center, b.tree_center_bound, min_u,
-                             max_u, first, stop, b.tree_ball, b.centers, radii)
+    center = b._float64_center()
+    tree = _merge.CentreTree(b.tree_left, b.tree_right, center, b.tree_center_bound, min_u,
+                             max_u, first, stop, b.tree_ball, center[b.first_leaf:], radii)
     parts = run_parts(workers, lambda w: _merge.overlap_walk(w, workers, tree, b.tree_depth))
     parent = _merge.unite(np.stack([p[0] for p in parts]), np.logical_or.reduce([p[1] for p in parts]),
                           b.tree_left, b.tree_right, b.tree_ball, b.n_balls)
@@ -454,7 +473,7 @@ def merge_overlapping(balls, radius_scale=1.0, workers=None):
     x = np.ones(b.n_balls, dtype=np.int64)
     for chunk, count in zip(chunks, counts):
         x[chunk] = count
-    _merge.join_candidates(parent, cand, x, b.centers, radii)
+    _merge.join_candidates(parent, cand, x, tree.centers, radii)
     return _merge.component_labels(parent, b.n_balls)
 
 
@@ -505,8 +524,9 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     dist[:, 0] = 0.0
     idx[:, 1:] = -1
     idx[:, 0] = np.arange(m)
+    centers = np.ascontiguousarray(centers, dtype=np.float64)
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
-            np.ascontiguousarray(balls.tree_center[nodes]), balls.tree_center_bound[nodes],
+            np.ascontiguousarray(balls.tree_center[nodes], dtype=np.float64), balls.tree_center_bound[nodes],
             1.0 / (1.0 + eps))
     with threadpool_limits(1, user_api="blas"):  # the parts are threads already: no BLAS threads inside
         run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
@@ -533,8 +553,10 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         start, edge_hi, weight, by_weight, balls.masses)
     if ea.shape[0] < m - 1:        # a forest: the graph's parts joined, and the hierarchy again
-        del by_weight, left, right, height, mass
-        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, (ea, eb))
+        _, part = forest_parts(ea, eb, m)
+        del by_weight, ea, eb, left, right, height, mass
+        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, part)
+        del part
         release_free_memory()
         by_weight = np.argsort(weight, kind="stable")
         ea, eb, left, right, height, mass = _density.spanning_hierarchy(
@@ -555,7 +577,18 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-def connected_graph(centers, core, start, edge_hi, weight, forest):
+def forest_parts(a, b, m):
+    """(number of parts, each of the ``m`` balls' part) of the graph with edges (a, b), parts
+    numbered in the order of their smallest ball."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n_parts, part = connected_components(
+        coo_matrix((np.ones(a.shape[0], dtype=np.int8), (a, b)), shape=(m, m)), directed=False)
+    return n_parts, part.astype(np.int64)
+
+
+def connected_graph(centers, core, start, edge_hi, weight, part):
     """The balls' graph (``_density.graph_edges``' arrays) joined into one component.
 
     A graph of each ball's k nearest centres can fall apart where HDBSCAN's spanning tree, over
@@ -565,36 +598,35 @@ def connected_graph(centers, core, start, edge_hi, weight, forest):
     centres to another part (exact, over a k-d tree of the centres whose search skips a part's
     own nodes, ``_kdtree.nearest_other_part``; among equal distances, the smallest pair),
     weighing the mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part
-    is left. ``forest`` (a, b) holds edges with the graph's parts (its spanning forest, or the
-    graph itself). A connected graph is returned as it came."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    is left. ``part`` is each ball's part of the graph (``forest_parts``). A connected graph is
+    returned as it came."""
     m = centers.shape[0]
-
-    def parts(a, b):
-        return connected_components(coo_matrix((np.ones(a.shape[0]), (a, b)), shape=(m, m)),
-                                    directed=False)
-
-    forest_a, forest_b = (np.asarray(v, dtype=np.int64) for v in forest)
-    n_parts, part = parts(forest_a, forest_b)
+    n_parts = int(part.max()) + 1
     if n_parts == 1:
         return start, edge_hi, weight
-    centers = np.ascontiguousarray(centers, dtype=np.float64)
-    tree = _kdtree.build(centers, np.zeros(m), RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
+    tree = _kdtree.build(np.ascontiguousarray(centers, dtype=np.float64), np.zeros(m),
+                         RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
     new = {}                                         # (lo, hi): weight
     while n_parts > 1:
-        part = part.astype(np.int64)
         largest = int(np.argmax(np.bincount(part)))
         best_d, best_pair = _kdtree.nearest_other_part(tree, part, n_parts, largest)
+        root = list(range(n_parts))                  # the parts joined by this round's pairs
+
+        def find(p):
+            while root[p] != p:
+                root[p] = root[root[p]]
+                p = root[p]
+            return p
+
         for p in range(n_parts):
             if p != largest:             # two parts may name one pair: it is added once
                 a, b = (int(v) for v in best_pair[p])
                 new[a, b] = max(float(best_d[p]), float(core[a]), float(core[b]))
-        pairs = np.array(list(new), dtype=np.int64).reshape(-1, 2)
-        n_parts, part = parts(np.concatenate([forest_a, pairs[:, 0]]),
-                              np.concatenate([forest_b, pairs[:, 1]]))
-    del tree, centers, part, forest_a, forest_b
+                root[find(int(part[a]))] = find(int(part[b]))
+        label = {}                       # the joined parts, in the order of their smallest ball
+        joined = np.array([label.setdefault(find(p), len(label)) for p in range(n_parts)])
+        part, n_parts = joined[part], len(label)
+    del tree, part
     release_free_memory()
     # Each new pair joins two parts, so it is no edge of the k-nearest graph: it goes into its lo's
     # group at its place by hi, and the graph's arrays are copied once, not sorted again.

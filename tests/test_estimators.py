@@ -143,6 +143,26 @@ def test_float32_stays_float32_without_a_float64_copy():
     np.testing.assert_array_equal(gbc.predict(X), gbc.predict(X.astype(np.float64)))
 
 
+@pytest.mark.parametrize("d", [1, 3, 9])
+def test_a_float32_tree_keeps_float32_spheres_that_hold_their_rows(d):
+    """The split tree of float32 rows keeps its centres in float32 (the means of float64
+    arithmetic, rounded), and each node's bound still holds all its rows around the rounded
+    centre."""
+    from granular_ball._tree import subtree_ball_range
+
+    rng = np.random.default_rng(d)
+    X = (rng.normal(size=(3000, d)) * rng.uniform(0.1, 1e3, size=d) + 7e3).astype(np.float32)
+    b = GranularBallClustering(min_capacity=5).fit(X).balls_
+    assert b.tree_center.dtype == np.float32 and b.centers.dtype == np.float32
+    first, stop = subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
+    rows = b.points.astype(np.float64)
+    for t in range(b.tree_left.shape[0]):
+        block = rows[b.offsets[first[t]]:b.offsets[stop[t]]]
+        mean = block.mean(axis=0)
+        np.testing.assert_allclose(b.tree_center[t], mean, rtol=2e-7, atol=0)
+        assert np.sqrt(((block - b.tree_center[t].astype(np.float64)) ** 2).sum(axis=1)).max() <= b.tree_bound[t]
+
+
 @pytest.mark.parametrize("Est", [GranularBallClustering, GranularBallRegressor])
 def test_pickle_round_trip_and_refit_determinism(Est):
     X = np.random.default_rng(6).normal(size=(400, 3))
