@@ -549,18 +549,14 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build
     release_free_memory()
+    n_parts, part = graph_parts(start, edge_hi)
+    if n_parts > 1:                # the graph's parts joined before the hierarchy is built
+        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, part)
+        release_free_memory()
+    del part
     by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
     ea, eb, left, right, height, mass = _density.spanning_hierarchy(
         start, edge_hi, weight, by_weight, balls.masses)
-    if ea.shape[0] < m - 1:        # a forest: the graph's parts joined, and the hierarchy again
-        _, part = forest_parts(ea, eb, m)
-        del by_weight, ea, eb, left, right, height, mass
-        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, part)
-        del part
-        release_free_memory()
-        by_weight = np.argsort(weight, kind="stable")
-        ea, eb, left, right, height, mass = _density.spanning_hierarchy(
-            start, edge_hi, weight, by_weight, balls.masses)
     scale = max(float(weight.max()), float(balls.radii.max()))
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
@@ -577,14 +573,17 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-def forest_parts(a, b, m):
-    """(number of parts, each of the ``m`` balls' part) of the graph with edges (a, b), parts
-    numbered in the order of their smallest ball."""
-    from scipy.sparse import coo_matrix
+def graph_parts(start, edge_hi):
+    """(number of parts, each ball's part) of the balls' graph (``_density.graph_edges``' lo
+    groups ``start`` and their ``edge_hi``), parts numbered in the order of their smallest
+    ball."""
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
+    m = start.shape[0] - 1
     n_parts, part = connected_components(
-        coo_matrix((np.ones(a.shape[0], dtype=np.int8), (a, b)), shape=(m, m)), directed=False)
+        csr_matrix((np.ones(edge_hi.shape[0], dtype=np.int8), edge_hi, start), shape=(m, m)),
+        directed=False)
     return n_parts, part.astype(np.int64)
 
 
@@ -598,7 +597,7 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     centres to another part (exact, over a k-d tree of the centres whose search skips a part's
     own nodes, ``_kdtree.nearest_other_part``; among equal distances, the smallest pair),
     weighing the mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part
-    is left. ``part`` is each ball's part of the graph (``forest_parts``). A connected graph is
+    is left. ``part`` is each ball's part of the graph (``graph_parts``). A connected graph is
     returned as it came."""
     m = centers.shape[0]
     n_parts = int(part.max()) + 1

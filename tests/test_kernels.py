@@ -178,7 +178,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
     start, hi, weight = _density.graph_edges(listed, true_dist, core)
     lo = np.repeat(np.arange(len(centers)), np.diff(start))
     start2, hi2, weight2 = balls_module.connected_graph(
-        centers, core, start, hi, weight, balls_module.forest_parts(lo, hi, len(centers))[1])
+        centers, core, start, hi, weight, balls_module.graph_parts(start, hi)[1])
     lo2 = np.repeat(np.arange(len(centers)), np.diff(start2))
     got = {(int(a), int(b)): w for a, b, w in zip(lo2, hi2, weight2)}
     base = {(int(a), int(b)): w for a, b, w in zip(lo, hi, weight)}
@@ -223,8 +223,7 @@ def test_a_connected_graph_is_returned_as_it_came():
     dist, idx = nearest_centres(balls, 8)
     core = _density.core_distances(idx, dist, balls.masses, balls.radii, 5)
     graph = _density.graph_edges(idx, dist, core)
-    n_parts, part = balls_module.forest_parts(np.repeat(np.arange(balls.n_balls), np.diff(graph[0])),
-                                              graph[1], balls.n_balls)
+    n_parts, part = balls_module.graph_parts(graph[0], graph[1])
     assert n_parts == 1
     assert all(a is b for a, b in zip(balls_module.connected_graph(balls.centers, core, *graph, part),
                                       graph))
