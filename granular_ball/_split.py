@@ -116,30 +116,35 @@ def _nearer_first(Xw, i, s1, s2):
 
 
 @njit(cache=True)
-def paper_seeds(Xw, w, lo, hi, center, far_row):
-    """The paper's seeds: (c + z1) / 2 and (c + z2) / 2, z1 the row farthest from the centre
-    (``far_row``), z2 the row farthest from z1."""
+def paper_seeds(Xw, w, lo, hi, center, far_row, z1, s1, s2):
+    """The paper's seeds into ``s1`` and ``s2``: (c + z1) / 2 and (c + z2) / 2, z1 the row
+    farthest from the centre (``far_row``, copied into ``z1``), z2 the row farthest from z1."""
     d = Xw.shape[1]
-    z1 = np.empty(d)
     for k in range(d):
         z1[k] = Xw[far_row, k]
     z2_row = range_stats(Xw, w, lo, hi, z1)[2]
-    s1 = np.empty(d)
-    s2 = np.empty(d)
     for k in range(d):
         s1[k] = 0.5 * (center[k] + z1[k])
         s2[k] = 0.5 * (center[k] + Xw[z2_row, k])
-    return s1, s2
 
 
 @njit(cache=True)
-def refine_seeds(Xw, w, lo, hi, s1, s2, iterations):
-    """Up to ``iterations`` weighted 2-means (Lloyd) steps from the seeds; stops early when a
-    side empties."""
+def _set_mean(s, total, weight):
+    """``s = total / weight``, element by element."""
+    for k in range(s.shape[0]):
+        s[k] = total[k] / weight
+
+
+@njit(cache=True)
+def refine_seeds(Xw, w, lo, hi, s1, s2, iterations, sum1, sum2):
+    """Up to ``iterations`` weighted 2-means (Lloyd) steps from the seeds ``s1`` and ``s2``, in
+    place (``sum1`` and ``sum2``: scratch of the same length); stops early when a side
+    empties."""
     d = Xw.shape[1]
     for _ in range(iterations):
-        sum1 = np.zeros(d)
-        sum2 = np.zeros(d)
+        for k in range(d):
+            sum1[k] = 0.0
+            sum2[k] = 0.0
         n1 = 0
         w1 = 0.0
         w2 = 0.0
@@ -156,21 +161,21 @@ def refine_seeds(Xw, w, lo, hi, s1, s2, iterations):
                     sum2[k] += wi * Xw[i, k]
         if n1 == 0 or n1 == hi - lo:
             break
-        s1 = _divided(sum1, w1)
-        s2 = _divided(sum2, w2)
-    return s1, s2
+        _set_mean(s1, sum1, w1)
+        _set_mean(s2, sum2, w2)
 
 
 @njit(cache=True)
-def two_way_partition(Xw, w, order, lo, hi, s1, s2):
+def two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2):
     """Move the rows of ``[lo, hi)`` nearer to seed s1 (ties included) to the front, in place.
 
-    Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``), the two children's centres
-    and their weights.
+    Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's
+    weights; their centres go to ``c1`` and ``c2``.
     """
     d = Xw.shape[1]
-    sum1 = np.zeros(d)
-    sum2 = np.zeros(d)
+    for k in range(d):
+        c1[k] = 0.0
+        c2[k] = 0.0
     w1 = 0.0
     w2 = 0.0
     i = lo
@@ -180,33 +185,36 @@ def two_way_partition(Xw, w, order, lo, hi, s1, s2):
         if _nearer_first(Xw, i, s1, s2):
             w1 += wi
             for k in range(d):
-                sum1[k] += wi * Xw[i, k]
+                c1[k] += wi * Xw[i, k]
             i += 1
         else:
             w2 += wi
             for k in range(d):
-                sum2[k] += wi * Xw[i, k]
+                c2[k] += wi * Xw[i, k]
             _swap_rows(Xw, w, order, i, j)
             j -= 1
     mid = i
-    return (mid, _divided(sum1, w1 if mid > lo else 1.0), _divided(sum2, w2 if hi > mid else 1.0),
-            w1, w2)
+    _divided(c1, w1 if mid > lo else 1.0)
+    _divided(c2, w2 if hi > mid else 1.0)
+    return mid, w1, w2
 
 
 @njit(cache=True)
 def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_capacity,
-                capacity_mode, split_test, split_iterations, c1_out, c2_out):
+                capacity_mode, split_test, split_iterations, c1, c2, scratch):
     """Try to split the node over rows ``[lo, hi)`` of total weight ``weight``; its rows are
     partitioned in place either way.
 
     Returns (accepted, mid, u1, b1, f1, u2, b2, f2, w1, w2); the children's centres go to
-    ``c1_out`` and ``c2_out``.
+    ``c1`` and ``c2`` (written whether or not the split is kept). ``scratch`` (4, d) holds
+    the seeds and the refinement's sums, so that a node allocates nothing.
     """
     if hi - lo < 2 or weight < min_capacity or bound == 0.0:
         return False, lo, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
-    s1, s2 = paper_seeds(Xw, w, lo, hi, center, far)
-    s1, s2 = refine_seeds(Xw, w, lo, hi, s1, s2, split_iterations)
-    mid, c1, c2, w1, w2 = two_way_partition(Xw, w, order, lo, hi, s1, s2)
+    s1, s2 = scratch[0], scratch[1]
+    paper_seeds(Xw, w, lo, hi, center, far, scratch[2], s1, s2)
+    refine_seeds(Xw, w, lo, hi, s1, s2, split_iterations, scratch[2], scratch[3])
+    mid, w1, w2 = two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2)
     if mid == lo or mid == hi:
         return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
     if capacity_mode == CAPACITY_REJECT and (w1 < min_capacity or w2 < min_capacity):
@@ -215,9 +223,6 @@ def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_ca
     u2, b2, f2 = range_stats(Xw, w, mid, hi, c2)
     if split_test == SPLIT_TEST_DM and not (radius > (w1 * u1 + w2 * u2) / weight):
         return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
-    for k in range(c1.shape[0]):  # loops, not slice assignments: those are slow to compile
-        c1_out[k] = c1[k]
-        c2_out[k] = c2[k]
     return True, mid, u1, b1, f1, u2, b2, f2, w1, w2
 
 
@@ -230,10 +235,11 @@ def split_nodes(Xw, w, order, lo, hi, center, radius, bound, far, weight, part, 
     (u1, b1, u2, b2, w1, w2), (f1, f2), and the children's centres. Threads that take the other
     parts write the other rows of the same arrays.
     """
+    scratch = np.empty((4, Xw.shape[1]))
     for f in range(part, lo.shape[0], parts):
         ok, mid, u1, b1, f1, u2, b2, f2, w1, w2 = _split_node(
             Xw, w, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], weight[f],
-            min_capacity, capacity_mode, split_test, split_iterations, c1s[f], c2s[f])
+            min_capacity, capacity_mode, split_test, split_iterations, c1s[f], c2s[f], scratch)
         accepted[f] = ok
         mids[f] = mid
         stats[f, 0] = u1
