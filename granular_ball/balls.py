@@ -603,12 +603,12 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     n_parts = int(part.max()) + 1
     if n_parts == 1:
         return start, edge_hi, weight
-    tree = _kdtree.build(np.ascontiguousarray(centers, dtype=np.float64), np.zeros(m),
-                         RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
+    by_axis = centers.shape[1] >= BLOCK_SEARCH_FEATURES and n_parts <= AXIS_MAX_PARTS
+    nearest = (_nearest_by_axis if by_axis else _nearest_in_tree)(centers, part)
     new = {}                                         # (lo, hi): weight
     while n_parts > 1:
         largest = int(np.argmax(np.bincount(part)))
-        best_d, best_pair = _kdtree.nearest_other_part(tree, part, n_parts, largest)
+        best_d, best_pair = nearest(part, n_parts, largest)
         root = list(range(n_parts))                  # the parts joined by this round's pairs
 
         def find(p):
@@ -625,7 +625,7 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
         label = {}                       # the joined parts, in the order of their smallest ball
         joined = np.array([label.setdefault(find(p), len(label)) for p in range(n_parts)])
         part, n_parts = joined[part], len(label)
-    del tree, part
+    del nearest, part
     release_free_memory()
     # Each new pair joins two parts, so it is no edge of the k-nearest graph: it goes into its lo's
     # group at its place by hi, and the graph's arrays are copied once, not sorted again.
@@ -638,6 +638,75 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     grown[1:] += np.cumsum(np.bincount(lo, minlength=m))
     return (grown, np.insert(edge_hi, at, hi.astype(edge_hi.dtype)),
             np.insert(weight, at, np.array([new[p] for p in pairs])))
+
+
+AXIS_MAX_PARTS = 64  # parts up to which connected_graph measures them pair by pair in many dimensions
+
+
+def _nearest_in_tree(centers, part):
+    """``connected_graph``'s search of each part's nearest pair to another part (a function of
+    the parts, their number and the part left out), over a k-d tree of the centres
+    (``_kdtree.nearest_other_part``)."""
+    m = centers.shape[0]
+    tree = _kdtree.build(np.ascontiguousarray(centers, dtype=np.float64), np.zeros(m),
+                         RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
+    return lambda part, n_parts, skip: _kdtree.nearest_other_part(tree, part, n_parts, skip)
+
+
+def _nearest_by_axis(centers, part):
+    """As ``_nearest_in_tree``, from the closest pairs between the first parts (``part``), each
+    pair of them measured once when first needed by a sweep along the axis of their means
+    (``_closest_pair``): in many dimensions a k-d tree's boxes prune almost nothing, and
+    parts apart along that axis leave few pairs to measure. A later part is a union of first
+    ones, its nearest pair the best of theirs to the first parts outside it, taken in the order
+    of a lower bound (the distance of two parts' means less their radii around them) until
+    the bound passes the best found. The same answers as the tree's: the smallest distance,
+    then the smallest pair."""
+    from ._closest_pair import closest_pair
+
+    centers = np.ascontiguousarray(centers, dtype=np.float64)
+    by_part = np.argsort(part, kind="stable")
+    members = np.split(by_part, np.cumsum(np.bincount(part))[:-1])
+    means = np.array([centers[ids].mean(axis=0) for ids in members])
+    radii = np.array([np.sqrt(((centers[ids] - mu) ** 2).sum(axis=1)).max()
+                      for ids, mu in zip(members, means)])
+    gaps = np.sqrt(((means[:, None] - means[None]) ** 2).sum(axis=2)) - radii[:, None] - radii[None]
+    slack = 1e-10 * (np.abs(centers).max() * np.sqrt(centers.shape[1]) + 1.0)
+    lower = gaps - slack                     # a bound on every pair of two parts, with a margin
+    measured = {}
+
+    def pair(p, q):
+        p, q = min(p, q), max(p, q)
+        if (p, q) not in measured:
+            axis = means[q] - means[p]
+            norm = np.sqrt(axis @ axis)
+            axis = axis / norm if norm > 0 else np.eye(centers.shape[1])[0]
+            a, b = members[p], members[q]
+            pa, pb = centers[a] @ axis, centers[b] @ axis
+            oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
+            measured[p, q] = closest_pair(centers[a[oa]], a[oa], pa[oa], centers[b[ob]], b[ob],
+                                          pb[ob], slack)
+        return measured[p, q]
+
+    def nearest(current, n_parts, skip):
+        of = current[[ids[0] for ids in members]]    # each first part's part now
+        best = np.full(n_parts, np.inf)
+        best_pair = np.full((n_parts, 2), -1, dtype=np.int64)
+        for c in range(n_parts):
+            if c == skip:
+                continue
+            inside, outside = np.flatnonzero(of == c), np.flatnonzero(of != c)
+            bounds = lower[np.ix_(inside, outside)]
+            for flat in np.argsort(bounds, axis=None, kind="stable"):
+                r, t = divmod(int(flat), outside.shape[0])
+                if bounds[r, t] > best[c]:
+                    break
+                d, i, j = pair(int(inside[r]), int(outside[t]))
+                if (d, i, j) < (best[c], best_pair[c, 0], best_pair[c, 1]) or best_pair[c, 0] < 0:
+                    best[c], best_pair[c] = d, (i, j)
+        return best, best_pair
+
+    return nearest
 
 
 def cut_hierarchy(left, right, height, mass, m, n_clusters, min_cluster_size):

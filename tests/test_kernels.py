@@ -164,13 +164,16 @@ def test_estimator_passes_its_graph_settings_to_the_density_merge(graph_neighbor
         assert gbc.n_clusters_ == default.n_clusters_ == 4
 
 
-@pytest.mark.parametrize("k,seed", [(1, 0), (1, 1), (2, 2), (3, 3)])
-def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
+@pytest.mark.parametrize("k,seed,d", [(1, 0, 2), (1, 1, 2), (2, 2, 2), (3, 3, 2), (1, 4, 20), (2, 5, 13)])
+@pytest.mark.parametrize("by_axis", [False, True])
+def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis, monkeypatch):
     """balls.connected_graph against reference.bridges: Borůvka's rounds over the parts of a
-    k-nearest graph, each part but the largest joined by its nearest pair of centres."""
+    k-nearest graph, each part but the largest joined by its nearest pair of centres, found
+    in the k-d tree or by the sweeps along the parts' axes (``by_axis``)."""
+    monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES", 1 if by_axis else 10**6)
     rng = np.random.default_rng(seed)
-    centers = np.concatenate([rng.normal(size=(60, 2)), rng.normal(size=(25, 2)) + 40,
-                              rng.normal(size=(5, 2)) - 30])
+    centers = np.concatenate([rng.normal(size=(60, d)), rng.normal(size=(25, d)) + 40,
+                              rng.normal(size=(5, d)) - 30, rng.normal(size=(7, d)) + np.eye(d)[0] * 15])
     core = rng.uniform(0, 0.5, size=len(centers))
     dist, idx = ref.nearest_centres(centers, k)
     listed = np.array([[i] + nbrs for i, nbrs in enumerate(idx)], dtype=np.int32)
@@ -193,22 +196,30 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed):
 
 
 @pytest.mark.parametrize("m,d,n_parts,grid", [(300, 2, 7, False), (200, 1, 40, False),
-                                               (250, 5, 3, True), (120, 3, 120, True)])
-def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid):
-    """_kdtree.nearest_other_part against all pairs: per part, the nearest pair of centres to
+                                               (250, 5, 3, True), (120, 3, 120, True),
+                                               (200, 16, 9, False), (150, 12, 6, True)])
+@pytest.mark.parametrize("search", ["tree", "axis"])
+@pytest.mark.parametrize("joined", [False, True])
+def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search, joined):
+    """connected_graph's searches against all pairs: per part, the nearest pair of centres to
     another part, the smallest pair (min, max) among equal distances (integer grids, with
     parts drawn at random, tie often and repeat centres across parts; on Gaussian centres the
-    parts are slabs of the space, whose nodes the search skips whole); the skipped part, the
-    largest, gets none."""
+    parts are slabs of the space, whose nodes the k-d tree skips whole); the skipped part, the
+    largest, gets none. ``joined``: the parts asked about are unions of the first ones, as in
+    Borůvka's later rounds; "axis" measures pairs of the first parts (``_nearest_by_axis``)."""
+    if search == "axis" and n_parts > balls_module.AXIS_MAX_PARTS:
+        pytest.skip("the axis search serves up to AXIS_MAX_PARTS parts")
     rng = np.random.default_rng(m + d)
     centers = (rng.integers(0, 4, size=(m, d)) if grid else rng.normal(size=(m, d))).astype(np.float64)
-    part = rng.integers(0, n_parts, m)
-    part[:n_parts] = np.arange(n_parts)                  # every part holds a centre
+    first = rng.integers(0, n_parts, m)
+    first[:n_parts] = np.arange(n_parts)                 # every part holds a centre
     if not grid:                     # parts that are regions of the space, as the graph's are
-        part = np.argsort(np.argsort(centers[:, 0]))[:m] * n_parts // m
+        first = np.argsort(np.argsort(centers[:, 0]))[:m] * n_parts // m
+    part = first // 2 if joined else first               # first parts 0 and 1 joined, ...
+    n_parts = int(part.max()) + 1
     skip = int(np.argmax(np.bincount(part)))
-    tree = _kdtree.build(centers, np.zeros(m), 8, _kdtree.node_count(m, 8))
-    best, pair = _kdtree.nearest_other_part(tree, part, n_parts, skip)
+    find = balls_module._nearest_in_tree if search == "tree" else balls_module._nearest_by_axis
+    best, pair = find(centers, first.astype(np.int64))(part.astype(np.int64), n_parts, skip)
     dist = np.sqrt(((centers[:, None] - centers[None]) ** 2).sum(-1))
     assert best[skip] == np.inf and tuple(pair[skip]) == (-1, -1)
     for p in set(range(n_parts)) - {skip}:
