@@ -603,8 +603,9 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     n_parts = int(part.max()) + 1
     if n_parts == 1:
         return start, edge_hi, weight
-    by_axis = centers.shape[1] >= BLOCK_SEARCH_FEATURES and n_parts <= AXIS_MAX_PARTS
-    nearest = (_nearest_by_axis if by_axis else _nearest_in_tree)(centers, part)
+    nearest = _nearest_by_axis(centers, part) if n_parts <= AXIS_MAX_PARTS else None
+    if nearest is None:
+        nearest = _nearest_in_tree(centers, part)
     new = {}                                         # (lo, hi): weight
     while n_parts > 1:
         largest = int(np.argmax(np.bincount(part)))
@@ -640,7 +641,8 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
             np.insert(weight, at, np.array([new[p] for p in pairs])))
 
 
-AXIS_MAX_PARTS = 64  # parts up to which connected_graph measures them pair by pair in many dimensions
+AXIS_MAX_PARTS = 64  # parts up to which connected_graph may measure them pair by pair
+AXIS_WORK = 64  # pairs per ball that the sweeps may measure below BLOCK_SEARCH_FEATURES dimensions
 
 
 def _nearest_in_tree(centers, part):
@@ -661,7 +663,10 @@ def _nearest_by_axis(centers, part):
     ones, its nearest pair the best of theirs to the first parts outside it, taken in the order
     of a lower bound (the distance of two parts' means less their radii around them) until
     the bound passes the best found. The same answers as the tree's: the smallest distance,
-    then the smallest pair."""
+    then the smallest pair. Below ``BLOCK_SEARCH_FEATURES`` dimensions, where the tree prunes
+    well, None when the sweeps could measure more than ``AXIS_WORK`` pairs per ball (parts
+    that interleave along their axes, as two moons do): a bound on each sweep's pairs is those
+    whose projections lie within the distance of the two rows at the facing ends."""
     from ._closest_pair import closest_pair
 
     centers = np.ascontiguousarray(centers, dtype=np.float64)
@@ -673,19 +678,34 @@ def _nearest_by_axis(centers, part):
     gaps = np.sqrt(((means[:, None] - means[None]) ** 2).sum(axis=2)) - radii[:, None] - radii[None]
     slack = 1e-10 * (np.abs(centers).max() * np.sqrt(centers.shape[1]) + 1.0)
     lower = gaps - slack                     # a bound on every pair of two parts, with a margin
+
+    def sorted_along_axis(p, q):
+        """Part p's rows (ids, projections) in descending and q's in ascending projection on
+        the unit axis from p's mean to q's."""
+        axis = means[q] - means[p]
+        norm = np.sqrt(axis @ axis)
+        axis = axis / norm if norm > 0 else np.eye(centers.shape[1])[0]
+        a, b = members[p], members[q]
+        pa, pb = centers[a] @ axis, centers[b] @ axis
+        oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
+        return a[oa], pa[oa], b[ob], pb[ob]
+
+    if centers.shape[1] < BLOCK_SEARCH_FEATURES:
+        work = 0
+        for p in range(len(members)):
+            for q in range(p + 1, len(members)):
+                a, pa, b, pb = sorted_along_axis(p, q)
+                reach = np.sqrt(((centers[a[0]] - centers[b[0]]) ** 2).sum()) + slack
+                work += int(np.searchsorted(pb, pa + reach, side="right").sum())
+                if work > AXIS_WORK * centers.shape[0]:
+                    return None
     measured = {}
 
     def pair(p, q):
         p, q = min(p, q), max(p, q)
         if (p, q) not in measured:
-            axis = means[q] - means[p]
-            norm = np.sqrt(axis @ axis)
-            axis = axis / norm if norm > 0 else np.eye(centers.shape[1])[0]
-            a, b = members[p], members[q]
-            pa, pb = centers[a] @ axis, centers[b] @ axis
-            oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
-            measured[p, q] = closest_pair(centers[a[oa]], a[oa], pa[oa], centers[b[ob]], b[ob],
-                                          pb[ob], slack)
+            a, pa, b, pb = sorted_along_axis(p, q)
+            measured[p, q] = closest_pair(centers[a], a, pa, centers[b], b, pb, slack)
         return measured[p, q]
 
     def nearest(current, n_parts, skip):

@@ -170,7 +170,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
     """balls.connected_graph against reference.bridges: Borůvka's rounds over the parts of a
     k-nearest graph, each part but the largest joined by its nearest pair of centres, found
     in the k-d tree or by the sweeps along the parts' axes (``by_axis``)."""
-    monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES", 1 if by_axis else 10**6)
+    monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES" if by_axis else "AXIS_MAX_PARTS", 1 if by_axis else 0)
     rng = np.random.default_rng(seed)
     centers = np.concatenate([rng.normal(size=(60, d)), rng.normal(size=(25, d)) + 40,
                               rng.normal(size=(5, d)) - 30, rng.normal(size=(7, d)) + np.eye(d)[0] * 15])
@@ -200,7 +200,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
                                                (200, 16, 9, False), (150, 12, 6, True)])
 @pytest.mark.parametrize("search", ["tree", "axis"])
 @pytest.mark.parametrize("joined", [False, True])
-def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search, joined):
+def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search, joined, monkeypatch):
     """connected_graph's searches against all pairs: per part, the nearest pair of centres to
     another part, the smallest pair (min, max) among equal distances (integer grids, with
     parts drawn at random, tie often and repeat centres across parts; on Gaussian centres the
@@ -209,6 +209,7 @@ def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search
     Borůvka's later rounds; "axis" measures pairs of the first parts (``_nearest_by_axis``)."""
     if search == "axis" and n_parts > balls_module.AXIS_MAX_PARTS:
         pytest.skip("the axis search serves up to AXIS_MAX_PARTS parts")
+    monkeypatch.setattr(balls_module, "AXIS_WORK", 10**9)   # the sweeps however many pairs they measure
     rng = np.random.default_rng(m + d)
     centers = (rng.integers(0, 4, size=(m, d)) if grid else rng.normal(size=(m, d))).astype(np.float64)
     first = rng.integers(0, n_parts, m)
@@ -227,6 +228,20 @@ def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search
         expected = min((dist[i, j], min(i, j), max(i, j)) for i in inside for j in others)
         assert best[p] == pytest.approx(expected[0], rel=1e-12, abs=1e-12)
         assert tuple(pair[p]) == expected[1:]
+
+
+def test_parts_that_interleave_in_few_dimensions_are_left_to_the_tree():
+    """Below BLOCK_SEARCH_FEATURES dimensions the sweeps are declined where they would measure
+    more than AXIS_WORK pairs per ball (two interleaved half circles), and taken where the
+    parts lie apart along their axis (two blobs)."""
+    rng = np.random.default_rng(11)
+    t = rng.uniform(0, np.pi, 4000)
+    moons = np.concatenate([np.c_[np.cos(t[:2000]), np.sin(t[:2000])],
+                            np.c_[1 - np.cos(t[2000:]), 0.5 - np.sin(t[2000:])]])
+    blobs = np.concatenate([rng.normal(size=(2000, 2)), rng.normal(size=(2000, 2)) + 30])
+    part = np.repeat([0, 1], 2000).astype(np.int64)
+    assert balls_module._nearest_by_axis(moons, part) is None
+    assert balls_module._nearest_by_axis(blobs, part) is not None
 
 
 def test_a_connected_graph_is_returned_as_it_came():
