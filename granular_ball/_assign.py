@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 from ._kdtree import leaf_of, nearest_ratio_ball
-from ._tree import knn_in_cluster, scan_ball
+from ._tree import _argsort, knn_in_cluster, scan_ball
 
 SCOPE_BALL = 0
 SCOPE_CLUSTER = 1
@@ -43,15 +43,15 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
     ordered = Q.shape[1] >= ORDERED_FROM_FEATURES
-    leaf = np.empty(min(ORDER_BLOCK, max(stop - start, 0)), dtype=np.int64)
+    leaf = np.empty(min(ORDER_BLOCK, max(stop - start, 0)), dtype=np.uint64)
     for first in range(start, stop, ORDER_BLOCK):
         last = min(first + ORDER_BLOCK, stop)
         order = np.arange(first, last)
         if ordered:
             for i in range(first, last):
                 _load_row(Q, i, q)
-                leaf[i - first] = leaf_of(q, ratio_tree)
-            order = order[np.argsort(leaf[:last - first], kind="mergesort")]
+                leaf[i - first] = np.uint64(leaf_of(q, ratio_tree))
+            order = order[_argsort(leaf, last - first)]   # a heap sort: numba's own take seconds to compile
         for i in order:
             _load_row(Q, i, q)
             out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
