@@ -5,8 +5,8 @@ has compiled the kernels; the steps are the library's own functions, each timed 
 calls it (a wrapper around the module attribute, so no step is run apart from the fit), and
 "other" is the rest of the fit (validation, copies, the edge sort, relabelling). The row steps'
 bytes: the split reads a node's rows once to find its second seed, once per refinement, once to
-partition them (and writes those it swaps) and once for its children's statistics, i.e. 3 +
-``split_iterations`` passes per level over the rows still in a splittable node; the floor is those
+partition them (and writes those it swaps) and once for its children's statistics, i.e.
+``clustering_speed.PASSES_PER_LEVEL`` passes per level over the rows still in a splittable node; the floor is those
 bytes over one core's read bandwidth (``clustering_speed.bandwidth``), both threads sharing it.
 
     python benchmarks/fit_profile.py             # the tables into benchmarks/RESULTS.md, and printed
@@ -23,7 +23,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from clustering_speed import bandwidth, blobs
+from clustering_speed import PASSES_PER_LEVEL, bandwidth, blobs
 from results_md import replace_section
 
 CASES = ((100_000, 8), (1_000_000, 8), (1_000_000, 32))
@@ -112,7 +112,7 @@ def profile(n, d, read_bw):
         runs.append((total, seconds))
     total, seconds = sorted(runs, key=lambda r: r[0])[REPEATS // 2]   # the median fit
     row_reads, levels = _split_passes(X, GranularBallClustering())
-    passes = 3 + est.split_iterations
+    passes = PASSES_PER_LEVEL                  # with the default 3 refinements
     split_bytes = row_reads * passes * d * X.itemsize
     return {"n": n, "d": d, "total": total, "balls": est.balls_.n_balls, "levels": levels,
             "steps": [(what, s) for (_, _, what), s in zip(steps, seconds)],
