@@ -603,13 +603,15 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     n_parts = int(part.max()) + 1
     if n_parts == 1:
         return start, edge_hi, weight
-    nearest = _nearest_by_axis(centers, part) if n_parts <= AXIS_MAX_PARTS else None
-    if nearest is None:
-        nearest = _nearest_in_tree(centers, part)
+    nearest = (_nearest_by_axis if n_parts <= AXIS_MAX_PARTS else _nearest_in_tree)(centers, part)
     new = {}                                         # (lo, hi): weight
     while n_parts > 1:
         largest = int(np.argmax(np.bincount(part)))
-        best_d, best_pair = nearest(part, n_parts, largest)
+        found = nearest(part, n_parts, largest)
+        if found is None:                            # the sweeps' budget ran out
+            nearest = _nearest_in_tree(centers, part)
+            found = nearest(part, n_parts, largest)
+        best_d, best_pair = found
         root = list(range(n_parts))                  # the parts joined by this round's pairs
 
         def find(p):
@@ -641,8 +643,8 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
             np.insert(weight, at, np.array([new[p] for p in pairs])))
 
 
-AXIS_MAX_PARTS = 64  # parts up to which connected_graph may measure them pair by pair
-AXIS_WORK = 64  # pairs per ball that the sweeps may measure below BLOCK_SEARCH_FEATURES dimensions
+AXIS_MAX_PARTS = 64  # parts up to which connected_graph measures them pair by pair
+AXIS_WORK = 64  # pairs per ball that those sweeps may measure before the k-d tree takes over
 
 
 def _nearest_in_tree(centers, part):
@@ -658,54 +660,56 @@ def _nearest_in_tree(centers, part):
 def _nearest_by_axis(centers, part):
     """As ``_nearest_in_tree``, from the closest pairs between the first parts (``part``), each
     pair of them measured once when first needed by a sweep along the axis of their means
-    (``_closest_pair``): in many dimensions a k-d tree's boxes prune almost nothing, and
-    parts apart along that axis leave few pairs to measure. A later part is a union of first
-    ones, its nearest pair the best of theirs to the first parts outside it, taken in the order
-    of a lower bound (the distance of two parts' means less their radii around them) until
-    the bound passes the best found. The same answers as the tree's: the smallest distance,
-    then the smallest pair. Below ``BLOCK_SEARCH_FEATURES`` dimensions, where the tree prunes
-    well, None when the sweeps could measure more than ``AXIS_WORK`` pairs per ball (parts
-    that interleave along their axes, as two moons do): a bound on each sweep's pairs is those
-    whose projections lie within the distance of the two rows at the facing ends."""
+    (``_closest_pair``): a k-d tree's boxes prune little from about a dozen dimensions on,
+    while parts apart along that axis leave few pairs to measure. A later part is a union of
+    first ones, its nearest pair the best of theirs to the first parts outside it, taken in
+    the order of a lower bound (the distance of two parts' means less their radii around
+    them) until the bound passes the best found. The same answers as the tree's: the smallest
+    distance, then the smallest pair. The sweeps together measure at most ``AXIS_WORK`` pairs
+    per ball; where parts interleave along their axes (two moons) they would measure more,
+    and the search returns None for the tree to answer."""
     from ._closest_pair import closest_pair
 
     centers = np.ascontiguousarray(centers, dtype=np.float64)
+    d = centers.shape[1]
     by_part = np.argsort(part, kind="stable")
     members = np.split(by_part, np.cumsum(np.bincount(part))[:-1])
     means = np.array([centers[ids].mean(axis=0) for ids in members])
-    radii = np.array([np.sqrt(((centers[ids] - mu) ** 2).sum(axis=1)).max()
-                      for ids, mu in zip(members, means)])
-    gaps = np.sqrt(((means[:, None] - means[None]) ** 2).sum(axis=2)) - radii[:, None] - radii[None]
-    slack = 1e-10 * (np.abs(centers).max() * np.sqrt(centers.shape[1]) + 1.0)
-    lower = gaps - slack                     # a bound on every pair of two parts, with a margin
-
-    def sorted_along_axis(p, q):
-        """Part p's rows (ids, projections) in descending and q's in ascending projection on
-        the unit axis from p's mean to q's."""
-        axis = means[q] - means[p]
-        norm = np.sqrt(axis @ axis)
-        axis = axis / norm if norm > 0 else np.eye(centers.shape[1])[0]
-        a, b = members[p], members[q]
-        pa, pb = centers[a] @ axis, centers[b] @ axis
-        oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
-        return a[oa], pa[oa], b[ob], pb[ob]
-
-    if centers.shape[1] < BLOCK_SEARCH_FEATURES:
-        work = 0
-        for p in range(len(members)):
-            for q in range(p + 1, len(members)):
-                a, pa, b, pb = sorted_along_axis(p, q)
-                reach = np.sqrt(((centers[a[0]] - centers[b[0]]) ** 2).sum()) + slack
-                work += int(np.searchsorted(pb, pa + reach, side="right").sum())
-                if work > AXIS_WORK * centers.shape[0]:
-                    return None
+    slack = 1e-10 * (np.abs(centers).max() * np.sqrt(d) + 1.0)
+    with np.errstate(over="ignore", invalid="ignore"):   # past float64's squares: no bound (nan)
+        radii = np.array([np.sqrt(((centers[ids] - mu) ** 2).sum(axis=1)).max()
+                          for ids, mu in zip(members, means)])
+        gaps = np.array([np.sqrt(((means - mu) ** 2).sum(axis=1)) for mu in means])
+        lower = gaps - radii[:, None] - radii[None] - slack   # a bound on every pair of two parts
     measured = {}
+    budget = [AXIS_WORK * centers.shape[0]]
+
+    def unit_axis(p, q):
+        """The unit vector from part p's mean to q's (the first axis where they coincide),
+        scaled before it is normalised so that its square neither underflows nor overflows."""
+        axis = means[q] - means[p]
+        top = np.abs(axis).max()
+        if not 0 < top < np.inf:
+            axis = np.zeros(d)
+            axis[0] = 1.0
+            return axis
+        axis = axis / top
+        return axis / np.sqrt(axis @ axis)
 
     def pair(p, q):
+        """Parts p and q's closest pair (distance, i, j), or None past the budget."""
         p, q = min(p, q), max(p, q)
         if (p, q) not in measured:
-            a, pa, b, pb = sorted_along_axis(p, q)
-            measured[p, q] = closest_pair(centers[a], a, pa, centers[b], b, pb, slack)
+            axis = unit_axis(p, q)
+            a, b = members[p], members[q]
+            pa, pb = centers[a] @ axis, centers[b] @ axis
+            oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
+            a, pa, b, pb = a[oa], pa[oa], b[ob], pb[ob]
+            dist, i, j, count = closest_pair(centers[a], a, pa, centers[b], b, pb, slack, budget[0])
+            budget[0] -= count
+            if budget[0] < 0:
+                return None
+            measured[p, q] = dist, i, j
         return measured[p, q]
 
     def nearest(current, n_parts, skip):
@@ -721,9 +725,12 @@ def _nearest_by_axis(centers, part):
                 r, t = divmod(int(flat), outside.shape[0])
                 if bounds[r, t] > best[c]:
                     break
-                d, i, j = pair(int(inside[r]), int(outside[t]))
-                if (d, i, j) < (best[c], best_pair[c, 0], best_pair[c, 1]) or best_pair[c, 0] < 0:
-                    best[c], best_pair[c] = d, (i, j)
+                found = pair(int(inside[r]), int(outside[t]))
+                if found is None:
+                    return None
+                d_ij, i, j = found
+                if best_pair[c, 0] < 0 or (d_ij, i, j) < (best[c], best_pair[c, 0], best_pair[c, 1]):
+                    best[c], best_pair[c] = d_ij, (i, j)
         return best, best_pair
 
     return nearest

@@ -170,7 +170,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
     """balls.connected_graph against reference.bridges: Borůvka's rounds over the parts of a
     k-nearest graph, each part but the largest joined by its nearest pair of centres, found
     in the k-d tree or by the sweeps along the parts' axes (``by_axis``)."""
-    monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES" if by_axis else "AXIS_MAX_PARTS", 1 if by_axis else 0)
+    monkeypatch.setattr(balls_module, "AXIS_WORK" if by_axis else "AXIS_MAX_PARTS", 10**9 if by_axis else 0)
     rng = np.random.default_rng(seed)
     centers = np.concatenate([rng.normal(size=(60, d)), rng.normal(size=(25, d)) + 40,
                               rng.normal(size=(5, d)) - 30, rng.normal(size=(7, d)) + np.eye(d)[0] * 15])
@@ -230,18 +230,58 @@ def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search
         assert tuple(pair[p]) == expected[1:]
 
 
-def test_parts_that_interleave_in_few_dimensions_are_left_to_the_tree():
-    """Below BLOCK_SEARCH_FEATURES dimensions the sweeps are declined where they would measure
-    more than AXIS_WORK pairs per ball (two interleaved half circles), and taken where the
-    parts lie apart along their axis (two blobs)."""
+def test_parts_that_interleave_are_left_to_the_tree():
+    """The sweeps give up past AXIS_WORK measured pairs per ball (two interleaved half circles)
+    and answer where the parts lie apart along their axis (two blobs); connected_graph then
+    joins the half circles through the tree, as it would have anyway."""
     rng = np.random.default_rng(11)
     t = rng.uniform(0, np.pi, 4000)
     moons = np.concatenate([np.c_[np.cos(t[:2000]), np.sin(t[:2000])],
                             np.c_[1 - np.cos(t[2000:]), 0.5 - np.sin(t[2000:])]])
     blobs = np.concatenate([rng.normal(size=(2000, 2)), rng.normal(size=(2000, 2)) + 30])
     part = np.repeat([0, 1], 2000).astype(np.int64)
-    assert balls_module._nearest_by_axis(moons, part) is None
-    assert balls_module._nearest_by_axis(blobs, part) is not None
+    assert balls_module._nearest_by_axis(moons, part)(part, 2, 0) is None
+    found = balls_module._nearest_by_axis(blobs, part)(part, 2, 0)
+    tree = balls_module._nearest_in_tree(blobs, part)(part, 2, 0)
+    assert found is not None and np.array_equal(found[0], tree[0]) and np.array_equal(found[1], tree[1])
+    start = np.zeros(4001, dtype=np.int64)           # a graph without edges, in two parts
+    joined = balls_module.connected_graph(moons, np.zeros(4000), start, np.empty(0, np.int32),
+                                          np.empty(0), part)
+    expected = balls_module._nearest_in_tree(moons, part)(part, 2, 0)
+    assert joined[1].tolist() == [expected[1][1, 1]] and joined[0][expected[1][1, 0] + 1] == 1
+
+
+@pytest.mark.parametrize("case", ["random", "grid", "tiny axis", "beyond squares"])
+def test_the_sweeps_answer_bit_for_bit_as_the_tree(case, monkeypatch):
+    """_nearest_by_axis against _nearest_in_tree, exactly: distances bit for bit and pairs,
+    over all first parts and over joined ones; with means a subnormal apart (the axis is
+    scaled before it is normalised) and with distances past float64's squares (inf, ties
+    broken by the smallest pair)."""
+    monkeypatch.setattr(balls_module, "AXIS_WORK", 10**9)
+    rng = np.random.default_rng(12)
+    if case == "tiny axis":
+        z, a = -((-0.5 + 1.2502) + 1.5), 2.71e-162
+        centers = np.array([[-1, 0], [0.25, 0], [0.75, 0], [-0.5, 0], [1.2502, 0], [1.5, 0],
+                            [z, 0], [6 * a, 10], [0, -10]])
+        first = np.array([0, 0, 0, 1, 1, 1, 1, 1, 1])
+    elif case == "beyond squares":
+        centers = np.array([[0.0, 0.0], [1.0, 0.0], [1e155, 0.0], [-1e155, 1.0], [0.0, 1e155]])
+        first = np.array([0, 0, 1, 2, 3])
+    else:
+        m, d = 240, 14
+        centers = (rng.integers(0, 3, size=(m, d)).astype(float) if case == "grid"
+                   else rng.normal(size=(m, d)) + rng.integers(0, 4, size=(m, 1)) * 3.0)
+        first = rng.integers(0, 9, m)
+        first[:9] = np.arange(9)
+        first = np.unique(first, return_inverse=True)[1]
+    first = first.astype(np.int64)
+    for part in (first, first // 2):
+        n_parts = int(part.max()) + 1
+        skip = int(np.argmax(np.bincount(part)))
+        tree = balls_module._nearest_in_tree(centers, first)(part, n_parts, skip)
+        axis = balls_module._nearest_by_axis(centers, first)(part, n_parts, skip)
+        assert np.array_equal(tree[1], axis[1])
+        assert tree[0].tobytes() == axis[0].tobytes()
 
 
 def test_a_connected_graph_is_returned_as_it_came():
