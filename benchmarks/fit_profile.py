@@ -11,6 +11,7 @@ bytes over one core's read bandwidth (``clustering_speed.bandwidth``), both thre
 
     python benchmarks/fit_profile.py             # the tables into benchmarks/RESULTS.md, and printed
     python benchmarks/fit_profile.py --no-write  # printed only
+    PYTHONPATH=<other checkout> python benchmarks/fit_profile.py --case 1000000 8   # one case, printed
 """
 
 import argparse
@@ -52,7 +53,7 @@ def _steps():
 @contextmanager
 def _timers(steps, seconds):
     """Each step's function wrapped to add its time to ``seconds[i]``; restored on exit."""
-    saved = [getattr(owner, name) for owner, name, _ in steps]
+    saved = [getattr(owner, name, None) for owner, name, _ in steps]   # None: not in this version
 
     def timed(i, fn):
         def call(*args, **kwargs):
@@ -64,12 +65,14 @@ def _timers(steps, seconds):
         return call
 
     for i, ((owner, name, _), fn) in enumerate(zip(steps, saved)):
-        setattr(owner, name, timed(i, fn))
+        if fn is not None:
+            setattr(owner, name, timed(i, fn))
     try:
         yield
     finally:
         for (owner, name, _), fn in zip(steps, saved):
-            setattr(owner, name, fn)
+            if fn is not None:
+                setattr(owner, name, fn)
 
 
 def _split_passes(X, est):
@@ -140,9 +143,14 @@ def table(results, read_bw):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
+    parser.add_argument("--case", nargs=2, type=int, metavar=("N", "D"),
+                        help="this one case, printed only (e.g. for another version of the code "
+                             "on PYTHONPATH; a step it lacks reads 0)")
     args = parser.parse_args()
     read_bw = bandwidth()
-    results = [profile(n, d, read_bw) for n, d in CASES]
+    results = [profile(n, d, read_bw) for n, d in ([args.case] if args.case else CASES)]
+    if args.case:
+        args.no_write = True
     text = table(results, read_bw)
     print(text)
     if not args.no_write:
