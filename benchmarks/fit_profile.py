@@ -84,11 +84,12 @@ def _split_passes(X, est):
     rows = []
     level_split = balls._split_level
 
-    def counted(points, w, order, level, parts, rules):
+    def counted(*args):           # (points, w, order, [side,] level, parts, rules)
+        level = args[-3]
         size = level["hi"] - level["lo"]
         tried = (size >= 2) & (level["weight"] >= est.min_capacity) & (level["bound"] > 0)
         rows.append(int(size[tried].sum()))
-        return level_split(points, w, order, level, parts, rules)
+        return level_split(*args)
 
     balls._split_level = counted
     try:

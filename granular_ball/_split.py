@@ -101,9 +101,10 @@ def _swap_rows(Xw, w, order, i, j):
         w[j] = t3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _nearer_first(Xw, i, s1, s2):
-    """True when row i is at least as near to seed s1 as to seed s2 (ties go to the first)."""
+    """True when row i is at least as near to seed s1 as to seed s2 (ties go to the first).
+    Inlined in numba's IR: as a call, the callers' loops branched on its result."""
     d1 = 0.0
     d2 = 0.0
     for k in range(Xw.shape[1]):
@@ -139,7 +140,9 @@ def _set_mean(s, total, weight):
 def refine_seeds(Xw, w, lo, hi, s1, s2, iterations, sum1, sum2):
     """Up to ``iterations`` weighted 2-means (Lloyd) steps from the seeds ``s1`` and ``s2``, in
     place (``sum1`` and ``sum2``: scratch of the same length); stops early when a side
-    empties."""
+    empties. A row's side is unpredictable, so no branch depends on it: each row is added to
+    both sums, weighing ``w_i`` in its own and 0 in the other (which adds an exact zero, so
+    the sums are those of each side's rows alone, in row order)."""
     d = Xw.shape[1]
     for _ in range(iterations):
         for k in range(d):
@@ -149,16 +152,17 @@ def refine_seeds(Xw, w, lo, hi, s1, s2, iterations, sum1, sum2):
         w1 = 0.0
         w2 = 0.0
         for i in range(lo, hi):
+            first = _nearer_first(Xw, i, s1, s2)
             wi = weight_of(w, i)
-            if _nearer_first(Xw, i, s1, s2):
-                n1 += 1
-                w1 += wi
-                for k in range(d):
-                    sum1[k] += wi * Xw[i, k]
-            else:
-                w2 += wi
-                for k in range(d):
-                    sum2[k] += wi * Xw[i, k]
+            a = wi * np.float64(first)
+            b = wi - a
+            n1 += np.int64(first)
+            w1 += a
+            w2 += b
+            for k in range(d):
+                x = Xw[i, k]
+                sum1[k] += a * x
+                sum2[k] += b * x
         if n1 == 0 or n1 == hi - lo:
             break
         _set_mean(s1, sum1, w1)
@@ -166,41 +170,66 @@ def refine_seeds(Xw, w, lo, hi, s1, s2, iterations, sum1, sum2):
 
 
 @njit(cache=True)
-def two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2):
+def two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2, side):
     """Move the rows of ``[lo, hi)`` nearer to seed s1 (ties included) to the front, in place.
 
     Returns ``mid`` (the first seed's rows end up in ``[lo, mid)``) and the two children's
-    weights; their centres go to ``c1`` and ``c2``.
+    weights; their centres go to ``c1`` and ``c2``. The rows are tested in turn from the left;
+    one of the second seed moves to the right end, and the row it displaces is tested next, so
+    the first seed's rows lie in ``[lo, mid)`` in the order they were tested, the second's in
+    ``[mid, hi)`` in the reverse order. Each row's side is found first, in one pass with no
+    dependence between rows, into ``side[lo:hi]`` (scratch over all rows); the moves are then
+    made without a branch on it (a row swaps with itself when it stays), since the side is
+    unpredictable; the centres are summed in the order the rows were tested.
     """
     d = Xw.shape[1]
-    for k in range(d):
-        c1[k] = 0.0
-        c2[k] = 0.0
-    w1 = 0.0
-    w2 = 0.0
+    for i in range(lo, hi):
+        side[i] = not _nearer_first(Xw, i, s1, s2)
+    weighted = w.shape[0] > 0
     i = lo
     j = hi - 1
     while i <= j:
-        wi = weight_of(w, i)
-        if _nearer_first(Xw, i, s1, s2):
-            w1 += wi
-            for k in range(d):
-                c1[k] += wi * Xw[i, k]
-            i += 1
-        else:
-            w2 += wi
-            for k in range(d):
-                c2[k] += wi * Xw[i, k]
-            _swap_rows(Xw, w, order, i, j)
-            j -= 1
+        second = np.int64(side[i])
+        t = i + second * (j - i)        # the row's place: i itself, or the right end j
+        side[i] = side[t]
+        for k in range(d):
+            x = Xw[i, k]
+            Xw[i, k] = Xw[t, k]
+            Xw[t, k] = x
+        o = order[i]
+        order[i] = order[t]
+        order[t] = o
+        if weighted:
+            x = w[i]
+            w[i] = w[t]
+            w[t] = x
+        i += 1 - second
+        j -= second
     mid = i
+    w1 = _tested_sum(Xw, w, lo, mid, 1, c1)
+    w2 = _tested_sum(Xw, w, hi - 1, mid - 1, -1, c2)
     _divided(c1, w1 if mid > lo else 1.0)
     _divided(c2, w2 if hi > mid else 1.0)
     return mid, w1, w2
 
 
 @njit(cache=True)
-def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_capacity,
+def _tested_sum(Xw, w, start, stop, step, total):
+    """The weighted sum of rows ``start, start + step, ...`` (before ``stop``) into ``total``;
+    returns their weight."""
+    for k in range(Xw.shape[1]):
+        total[k] = 0.0
+    weight = 0.0
+    for i in range(start, stop, step):
+        wi = weight_of(w, i)
+        weight += wi
+        for k in range(Xw.shape[1]):
+            total[k] += wi * Xw[i, k]
+    return weight
+
+
+@njit(cache=True)
+def _split_node(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, min_capacity,
                 capacity_mode, split_test, split_iterations, c1, c2, scratch):
     """Try to split the node over rows ``[lo, hi)`` of total weight ``weight``; its rows are
     partitioned in place either way.
@@ -214,7 +243,7 @@ def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_ca
     s1, s2 = scratch[0], scratch[1]
     paper_seeds(Xw, w, lo, hi, center, far, scratch[2], s1, s2)
     refine_seeds(Xw, w, lo, hi, s1, s2, split_iterations, scratch[2], scratch[3])
-    mid, w1, w2 = two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2)
+    mid, w1, w2 = two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2, side)
     if mid == lo or mid == hi:
         return False, mid, 0.0, 0.0, lo, 0.0, 0.0, lo, 0.0, 0.0
     if capacity_mode == CAPACITY_REJECT and (w1 < min_capacity or w2 < min_capacity):
@@ -227,7 +256,7 @@ def _split_node(Xw, w, order, lo, hi, center, radius, bound, far, weight, min_ca
 
 
 @njit(cache=True, nogil=True)
-def split_nodes(Xw, w, order, lo, hi, center, radius, bound, far, weight, part, parts,
+def split_nodes(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, part, parts,
                 min_capacity, capacity_mode, split_test, split_iterations, accepted, mids, stats,
                 fars, c1s, c2s):
     """Try to split each of the nodes ``part, part + parts, ...`` of a level (disjoint row
@@ -238,7 +267,7 @@ def split_nodes(Xw, w, order, lo, hi, center, radius, bound, far, weight, part, 
     scratch = np.empty((4, Xw.shape[1]))
     for f in range(part, lo.shape[0], parts):
         ok, mid, u1, b1, f1, u2, b2, f2, w1, w2 = _split_node(
-            Xw, w, order, lo[f], hi[f], center[f], radius[f], bound[f], far[f], weight[f],
+            Xw, w, order, side, lo[f], hi[f], center[f], radius[f], bound[f], far[f], weight[f],
             min_capacity, capacity_mode, split_test, split_iterations, c1s[f], c2s[f], scratch)
         accepted[f] = ok
         mids[f] = mid

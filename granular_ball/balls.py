@@ -381,10 +381,11 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
              "radius": np.array([u]), "bound": np.array([b]), "far": np.array([f], np.int64),
              "weight": np.array([_split.range_weight(w, 0, n)])}
     blocks, n_nodes = [], 1
+    side = np.empty(n, dtype=np.bool_)       # the partitions' scratch, a flag per row
     while True:
         width = level["lo"].shape[0]
         accepted, mid, stats, fars, c1, c2 = _split_level(
-            points, w, order, level, min(workers, width),
+            points, w, order, side, level, min(workers, width),
             (min_capacity, capacity_mode, split_test, split_iterations))
         left = np.full(width, -1, np.int64)
         right = np.full(width, -1, np.int64)
@@ -424,15 +425,15 @@ def _stored_spheres(center, bound, dtype):
 _NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far", "weight")
 
 
-def _split_level(points, w, order, level, parts, rules):
+def _split_level(points, w, order, side, level, parts, rules):
     """``_split.split_nodes`` over the nodes of one level, in ``parts`` threads that write
     disjoint rows of the same outputs: accepted, mid, stats, fars and the children's centres."""
     width, d = level["lo"].shape[0], points.shape[1]
     out = (np.zeros(width, dtype=np.bool_), np.empty(width, dtype=np.int64), np.empty((width, 6)),
            np.empty((width, 2), dtype=np.int64), np.empty((width, d)), np.empty((width, d)))
     nodes = [level[key] for key in _NODE_KEYS]
-    run_parts(parts, lambda part: _split.split_nodes(points, w, order, *nodes, part, parts, *rules,
-                                                     *out))
+    run_parts(parts, lambda part: _split.split_nodes(points, w, order, side, *nodes, part, parts,
+                                                     *rules, *out))
     return out
 
 
