@@ -42,7 +42,7 @@ def _steps():
             (balls, "nearest_centres", "merge: each ball's nearest centres (cKDTree or blocks)"),
             (_density, "core_distances", "merge: core distances"),
             (_density, "graph_edges", "merge: the graph's edges"),
-            (balls, "graph_parts", "merge: the graph's parts"),
+            (_density, "graph_parts", "merge: the graph's parts"),
             (balls, "connected_graph", "merge: the parts joined (Boruvka)"),
             (_density, "spanning_hierarchy", "merge: Kruskal's spanning tree and hierarchy"),
             (_density, "excess_of_mass", "merge: excess of mass"),

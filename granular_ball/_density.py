@@ -17,7 +17,7 @@ cluster (noise) join the cluster that the spanning forest reaches first from the
 import numpy as np
 from numba import njit
 
-from ._disjoint_set import find, root
+from ._disjoint_set import find, root, union
 
 
 @njit(cache=True)
@@ -106,6 +106,28 @@ def graph_edges(nbr_idx, nbr_dist, core):
             weight[p] = max(nbr_dist[i, r], max(core[i], core[j]))
             fill[lo] += 1
     return start, hi, weight
+
+
+@njit(cache=True)
+def graph_parts(start, edge_hi):
+    """(number of parts, each ball's part) of the graph ``graph_edges`` returns, by a
+    disjoint-set forest (no copy of the edges), parts numbered in the order of their smallest
+    ball."""
+    m = start.shape[0] - 1
+    parent = np.arange(m)
+    for lo in range(m):
+        for p in range(start[lo], start[lo + 1]):
+            union(parent, lo, np.int64(edge_hi[p]))
+    part = np.empty(m, dtype=np.int64)
+    n_parts = 0
+    for i in range(m):
+        top = find(parent, i)               # the part's smallest ball, labelled before i
+        if top == i:
+            part[i] = n_parts
+            n_parts += 1
+        else:
+            part[i] = part[top]
+    return n_parts, part
 
 
 @njit(cache=True)

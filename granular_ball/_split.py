@@ -258,17 +258,18 @@ def _split_node(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, 
 @njit(cache=True, nogil=True)
 def split_nodes(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, part, parts,
                 min_capacity, capacity_mode, split_test, split_iterations, accepted, mids, stats,
-                fars, c1s, c2s):
+                fars, children):
     """Try to split each of the nodes ``part, part + parts, ...`` of a level (disjoint row
     ranges ``lo[f]:hi[f]``) in turn, writing its row f of the outputs: accepted, mid,
-    (u1, b1, u2, b2, w1, w2), (f1, f2), and the children's centres. Threads that take the other
-    parts write the other rows of the same arrays.
+    (u1, b1, u2, b2, w1, w2), (f1, f2), and the children's centres (``children[f]``, 2 x d).
+    Threads that take the other parts write the other rows of the same arrays.
     """
     scratch = np.empty((4, Xw.shape[1]))
     for f in range(part, lo.shape[0], parts):
         ok, mid, u1, b1, f1, u2, b2, f2, w1, w2 = _split_node(
             Xw, w, order, side, lo[f], hi[f], center[f], radius[f], bound[f], far[f], weight[f],
-            min_capacity, capacity_mode, split_test, split_iterations, c1s[f], c2s[f], scratch)
+            min_capacity, capacity_mode, split_test, split_iterations, children[f, 0],
+            children[f, 1], scratch)
         accepted[f] = ok
         mids[f] = mid
         stats[f, 0] = u1
@@ -279,3 +280,12 @@ def split_nodes(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, 
         stats[f, 5] = w2
         fars[f, 0] = f1
         fars[f, 1] = f2
+
+
+@njit(cache=True)
+def keep_rows(a, rows):
+    """``a[:len(rows)] = a[rows]`` in place, ``rows`` ascending (each row moves forward or
+    stays), so that no copy of ``a`` is made."""
+    for r in range(rows.shape[0]):
+        if rows[r] != r:
+            a[r] = a[rows[r]]

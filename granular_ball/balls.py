@@ -384,7 +384,7 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     side = np.empty(n, dtype=np.bool_)       # the partitions' scratch, a flag per row
     while True:
         width = level["lo"].shape[0]
-        accepted, mid, stats, fars, c1, c2 = _split_level(
+        accepted, mid, stats, fars, children = _split_level(
             points, w, order, side, level, min(workers, width),
             (min_capacity, capacity_mode, split_test, split_iterations))
         left = np.full(width, -1, np.int64)
@@ -400,14 +400,20 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
         n_nodes += 2 * k
         split = np.flatnonzero(accepted)
         del accepted
-        center = _pairs(c1, c2, split)
-        del c1, c2                     # the widest levels' largest temporaries, freed early
+        _split.keep_rows(children, split)     # the next level's centres, in place
+        center = children[:k].reshape(2 * k, -1)
+        if 2 * k <= width:             # most nodes stay whole: a copy lets the buffer go
+            center = center.copy()
+        del children
         level = {"lo": _pairs(level["lo"], mid, split), "hi": _pairs(mid, level["hi"], split),
                  "center": center, "radius": _pairs(stats[:, 0], stats[:, 2], split),
                  "bound": _pairs(stats[:, 1], stats[:, 3], split),
                  "far": _pairs(fars[:, 0], fars[:, 1], split),
                  "weight": _pairs(stats[:, 4], stats[:, 5], split)}
-    # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key.
+    # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key,
+    # once the levels' temporaries are handed back (``_memory``).
+    del level, center
+    release_free_memory()
     return tuple(np.concatenate([blk.pop(key) for blk in blocks]) for key in _TREE_KEYS)
 
 
@@ -421,16 +427,20 @@ def _stored_spheres(center, bound, dtype):
     if dtype == np.float64:
         return center, bound
     stored = center.astype(dtype)
-    return stored, bound + np.sqrt(np.sum((center - stored) ** 2, axis=1))
+    moved = np.zeros(center.shape[0])
+    for k in range(center.shape[1]):      # column by column: no float64 copy of the centres
+        moved += (center[:, k] - stored[:, k]) ** 2
+    return stored, bound + np.sqrt(moved)
 _NODE_KEYS = ("lo", "hi", "center", "radius", "bound", "far", "weight")
 
 
 def _split_level(points, w, order, side, level, parts, rules):
     """``_split.split_nodes`` over the nodes of one level, in ``parts`` threads that write
-    disjoint rows of the same outputs: accepted, mid, stats, fars and the children's centres."""
+    disjoint rows of the same outputs: accepted, mid, stats, fars and the children's centres
+    (width x 2 x d)."""
     width, d = level["lo"].shape[0], points.shape[1]
     out = (np.zeros(width, dtype=np.bool_), np.empty(width, dtype=np.int64), np.empty((width, 6)),
-           np.empty((width, 2), dtype=np.int64), np.empty((width, d)), np.empty((width, d)))
+           np.empty((width, 2), dtype=np.int64), np.empty((width, 2, d)))
     nodes = [level[key] for key in _NODE_KEYS]
     run_parts(parts, lambda part: _split.split_nodes(points, w, order, side, *nodes, part, parts,
                                                      *rules, *out))
@@ -550,7 +560,7 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     start, edge_hi, weight = _density.graph_edges(idx, dist, core)
     del dist, idx                                   # the peak of memory was the edges' build
     release_free_memory()
-    n_parts, part = graph_parts(start, edge_hi)
+    n_parts, part = _density.graph_parts(start, edge_hi)
     if n_parts > 1:                # the graph's parts joined before the hierarchy is built
         start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, part)
         release_free_memory()
@@ -574,20 +584,6 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-def graph_parts(start, edge_hi):
-    """(number of parts, each ball's part) of the balls' graph (``_density.graph_edges``' lo
-    groups ``start`` and their ``edge_hi``), parts numbered in the order of their smallest
-    ball."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    m = start.shape[0] - 1
-    n_parts, part = connected_components(
-        csr_matrix((np.ones(edge_hi.shape[0], dtype=np.int8), edge_hi, start), shape=(m, m)),
-        directed=False)
-    return n_parts, part.astype(np.int64)
-
-
 def connected_graph(centers, core, start, edge_hi, weight, part):
     """The balls' graph (``_density.graph_edges``' arrays) joined into one component.
 
@@ -598,7 +594,7 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     centres to another part (exact, over a k-d tree of the centres whose search skips a part's
     own nodes, ``_kdtree.nearest_other_part``; among equal distances, the smallest pair),
     weighing the mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part
-    is left. ``part`` is each ball's part of the graph (``graph_parts``). A connected graph is
+    is left. ``part`` is each ball's part of the graph (``_density.graph_parts``). A connected graph is
     returned as it came."""
     m = centers.shape[0]
     n_parts = int(part.max()) + 1
@@ -671,19 +667,24 @@ def _nearest_by_axis(centers, part):
     and the search returns None for the tree to answer."""
     from ._closest_pair import closest_pair
 
-    centers = np.ascontiguousarray(centers, dtype=np.float64)
-    d = centers.shape[1]
+    m, d = centers.shape
+    counts = np.bincount(part)
     by_part = np.argsort(part, kind="stable")
-    members = np.split(by_part, np.cumsum(np.bincount(part))[:-1])
-    means = np.array([centers[ids].mean(axis=0) for ids in members])
-    slack = 1e-10 * (np.abs(centers).max() * np.sqrt(d) + 1.0)
+    members = np.split(by_part, np.cumsum(counts)[:-1])
+    # Column by column, so that no copy of the centres (the merge's peak of memory) is made.
+    means = np.stack([np.bincount(part, centers[:, k], counts.shape[0]) for k in range(d)], 1)
+    means /= counts[:, None]
+    slack = 1e-10 * (float(np.abs(centers).max()) * np.sqrt(d) + 1.0)
     with np.errstate(over="ignore", invalid="ignore"):   # past float64's squares: no bound (nan)
-        radii = np.array([np.sqrt(((centers[ids] - mu) ** 2).sum(axis=1)).max()
-                          for ids, mu in zip(members, means)])
+        to_mean = np.zeros(m)
+        for k in range(d):
+            to_mean += (centers[:, k] - means[part, k]) ** 2
+        radii = np.maximum.reduceat(np.sqrt(to_mean)[by_part], np.cumsum(counts) - counts)
+        del to_mean
         gaps = np.array([np.sqrt(((means - mu) ** 2).sum(axis=1)) for mu in means])
         lower = gaps - radii[:, None] - radii[None] - slack   # a bound on every pair of two parts
     measured = {}
-    budget = [AXIS_WORK * centers.shape[0]]
+    budget = [AXIS_WORK * m]
 
     def unit_axis(p, q):
         """The unit vector from part p's mean to q's (the first axis where they coincide),
@@ -703,10 +704,11 @@ def _nearest_by_axis(centers, part):
         if (p, q) not in measured:
             axis = unit_axis(p, q)
             a, b = members[p], members[q]
-            pa, pb = centers[a] @ axis, centers[b] @ axis
+            pa, pb = centers[a].astype(np.float64) @ axis, centers[b].astype(np.float64) @ axis
             oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
             a, pa, b, pb = a[oa], pa[oa], b[ob], pb[ob]
-            dist, i, j, count = closest_pair(centers[a], a, pa, centers[b], b, pb, slack, budget[0])
+            dist, i, j, count = closest_pair(centers[a].astype(np.float64), a, pa,
+                                             centers[b].astype(np.float64), b, pb, slack, budget[0])
             budget[0] -= count
             if budget[0] < 0:
                 return None

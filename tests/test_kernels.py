@@ -181,7 +181,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
     start, hi, weight = _density.graph_edges(listed, true_dist, core)
     lo = np.repeat(np.arange(len(centers)), np.diff(start))
     start2, hi2, weight2 = balls_module.connected_graph(
-        centers, core, start, hi, weight, balls_module.graph_parts(start, hi)[1])
+        centers, core, start, hi, weight, _density.graph_parts(start, hi)[1])
     lo2 = np.repeat(np.arange(len(centers)), np.diff(start2))
     got = {(int(a), int(b)): w for a, b, w in zip(lo2, hi2, weight2)}
     base = {(int(a), int(b)): w for a, b, w in zip(lo, hi, weight)}
@@ -284,12 +284,34 @@ def test_the_sweeps_answer_bit_for_bit_as_the_tree(case, monkeypatch):
         assert tree[0].tobytes() == axis[0].tobytes()
 
 
+@pytest.mark.parametrize("m,n_edges,seed", [(1, 0, 0), (7, 0, 1), (40, 25, 2), (300, 280, 3),
+                                             (300, 1500, 4), (2000, 1900, 5)])
+def test_graph_parts_matches_scipy(m, n_edges, seed):
+    """_density.graph_parts against scipy's connected_components (undirected) on random graphs
+    in graph_edges' layout (lo groups, hi > lo ascending within a group): the same parts,
+    numbered in the order of their smallest ball."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(seed)
+    pairs = {tuple(sorted(p)) for p in rng.integers(0, m, size=(n_edges, 2)) if p[0] != p[1]}
+    pairs = sorted(pairs)
+    lo = np.array([a for a, _ in pairs], dtype=np.int64)
+    hi = np.array([b for _, b in pairs], dtype=np.int32)
+    start = np.concatenate([[0], np.cumsum(np.bincount(lo, minlength=m))]).astype(np.int64)
+    n_parts, part = _density.graph_parts(start, hi)
+    expected_n, expected = connected_components(
+        csr_matrix((np.ones(len(pairs)), hi, start), shape=(m, m)), directed=False)
+    assert n_parts == expected_n
+    np.testing.assert_array_equal(part, expected)
+
+
 def test_a_connected_graph_is_returned_as_it_came():
     balls = GranularBallClustering(min_capacity=5).fit(random_data("normal", 1500, 3, seed=8)).balls_
     dist, idx = nearest_centres(balls, 8)
     core = _density.core_distances(idx, dist, balls.masses, balls.radii, 5)
     graph = _density.graph_edges(idx, dist, core)
-    n_parts, part = balls_module.graph_parts(graph[0], graph[1])
+    n_parts, part = _density.graph_parts(graph[0], graph[1])
     assert n_parts == 1
     assert all(a is b for a, b in zip(balls_module.connected_graph(balls.centers, core, *graph, part),
                                       graph))
