@@ -206,8 +206,8 @@ def two_way_partition(Xw, w, order, lo, hi, s1, s2, c1, c2, side):
         i += 1 - second
         j -= second
     mid = i
-    w1 = _tested_sum(Xw, w, lo, mid, 1, c1)
-    w2 = _tested_sum(Xw, w, hi - 1, mid - 1, -1, c2)
+    w1 = _tested_sum(Xw, w, lo, mid, np.int64(1), c1)       # typed, not literal, steps:
+    w2 = _tested_sum(Xw, w, hi - 1, mid - 1, np.int64(-1), c2)  # one compiled signature
     _divided(c1, w1 if mid > lo else 1.0)
     _divided(c2, w2 if hi > mid else 1.0)
     return mid, w1, w2
