@@ -466,8 +466,9 @@ def merge_overlapping(balls, radius_scale=1.0, workers=None):
     min_u = _tree.subtree_min(b.tree_left, b.tree_right, b._on_leaves(radii, np.inf))
     max_u = b.tree_max_u * radius_scale
     first, stop = _tree.subtree_ball_range(b.tree_left, b.tree_right, b.tree_ball)
+    bound = b.tree_center_bound      # first: its own float64 copy of the centres is gone before ours
     center = b._float64_center()
-    tree = _merge.CentreTree(b.tree_left, b.tree_right, center, b.tree_center_bound, min_u,
+    tree = _merge.CentreTree(b.tree_left, b.tree_right, center, bound, min_u,
                              max_u, first, stop, b.tree_ball, center[b.first_leaf:], radii)
     parts = run_parts(workers, lambda w: _merge.overlap_walk(w, workers, tree, b.tree_depth))
     parent = _merge.unite(np.stack([p[0] for p in parts]), np.logical_or.reduce([p[1] for p in parts]),
