@@ -86,21 +86,6 @@ def _divided(a, n):
     return a
 
 
-@njit(cache=True)
-def _swap_rows(Xw, w, order, i, j):
-    for k in range(Xw.shape[1]):
-        t = Xw[i, k]
-        Xw[i, k] = Xw[j, k]
-        Xw[j, k] = t
-    t2 = order[i]
-    order[i] = order[j]
-    order[j] = t2
-    if w.shape[0] > 0:
-        t3 = w[i]
-        w[i] = w[j]
-        w[j] = t3
-
-
 @njit(cache=True, inline="always")
 def _nearer_first(Xw, i, s1, s2):
     """True when row i is at least as near to seed s1 as to seed s2 (ties go to the first).
@@ -232,7 +217,7 @@ def _tested_sum(Xw, w, start, stop, step, total):
 def _split_node(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, min_capacity,
                 capacity_mode, split_test, split_iterations, c1, c2, scratch):
     """Try to split the node over rows ``[lo, hi)`` of total weight ``weight``; its rows are
-    partitioned in place either way.
+    partitioned in place either way (``side``: the partition's flag per row, ``two_way_partition``).
 
     Returns (accepted, mid, u1, b1, f1, u2, b2, f2, w1, w2); the children's centres go to
     ``c1`` and ``c2`` (written whether or not the split is kept). ``scratch`` (4, d) holds

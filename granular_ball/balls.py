@@ -675,7 +675,7 @@ def _nearest_by_axis(centers, part):
     # Column by column, so that no copy of the centres (the merge's peak of memory) is made.
     means = np.stack([np.bincount(part, centers[:, k], counts.shape[0]) for k in range(d)], 1)
     means /= counts[:, None]
-    slack = 1e-10 * (float(np.abs(centers).max()) * np.sqrt(d) + 1.0)
+    slack = 1e-10 * (max(float(centers.max()), -float(centers.min())) * np.sqrt(d) + 1.0)
     with np.errstate(over="ignore", invalid="ignore"):   # past float64's squares: no bound (nan)
         to_mean = np.zeros(m)
         for k in range(d):
@@ -705,11 +705,13 @@ def _nearest_by_axis(centers, part):
         if (p, q) not in measured:
             axis = unit_axis(p, q)
             a, b = members[p], members[q]
-            pa, pb = centers[a].astype(np.float64) @ axis, centers[b].astype(np.float64) @ axis
+            pa = centers[a].astype(np.float64, copy=False) @ axis
+            pb = centers[b].astype(np.float64, copy=False) @ axis
             oa, ob = np.argsort(-pa, kind="stable"), np.argsort(pb, kind="stable")
             a, pa, b, pb = a[oa], pa[oa], b[ob], pb[ob]
-            dist, i, j, count = closest_pair(centers[a].astype(np.float64), a, pa,
-                                             centers[b].astype(np.float64), b, pb, slack, budget[0])
+            dist, i, j, count = closest_pair(centers[a].astype(np.float64, copy=False), a, pa,
+                                             centers[b].astype(np.float64, copy=False), b, pb,
+                                             slack, budget[0])
             budget[0] -= count
             if budget[0] < 0:
                 return None
