@@ -130,10 +130,33 @@ def graph_parts(start, edge_hi):
     return n_parts, part
 
 
+GROUP_SHIFT = 8  # _group_table holds the group of every 2**GROUP_SHIFT-th edge
+
+
 @njit(cache=True)
-def _group(start, t):
-    """The group s with start[s] <= t < start[s + 1] (``start`` ascending, t < start[-1])."""
-    lo, hi = 0, start.shape[0] - 2
+def _group_table(start):
+    """``table[b]``: the group of edge ``b << GROUP_SHIFT``, then M - 1 (``start`` ascending,
+    M + 1 long): ``_group`` then searches only between two entries, a few groups that lie
+    together in memory, not all of ``start``."""
+    m = start.shape[0] - 1
+    n_edges = start[m]
+    table = np.empty((n_edges >> GROUP_SHIFT) + 2, dtype=np.int64)
+    g = 0
+    for b in range(table.shape[0] - 1):
+        t = min(b << GROUP_SHIFT, max(n_edges - 1, 0))
+        while g < m - 1 and start[g + 1] <= t:
+            g += 1
+        table[b] = g
+    table[table.shape[0] - 1] = max(m - 1, 0)
+    return table
+
+
+@njit(cache=True)
+def _group(start, table, t):
+    """The group s with start[s] <= t < start[s + 1] (``start`` ascending, t < start[-1];
+    ``table`` from ``_group_table``)."""
+    b = t >> GROUP_SHIFT
+    lo, hi = table[b], table[b + 1]
     while lo < hi:
         mid = (lo + hi + 1) // 2
         if start[mid] <= t:
@@ -165,10 +188,11 @@ def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
     mass = np.empty(2 * m - 1)
     for i in range(m):      # a loop, not mass[:m] = sizes: that slice is slow to compile
         mass[i] = sizes[i]
+    table = _group_table(start)
     e = 0
     for s in range(n_edges):
         t = order[s]
-        a = _group(start, t)
+        a = _group(start, table, t)
         b = np.int64(edge_hi[t])        # one type for both: find compiles once
         ra = find(parent, a)
         rb = find(parent, b)

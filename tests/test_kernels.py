@@ -306,6 +306,19 @@ def test_graph_parts_matches_scipy(m, n_edges, seed):
     np.testing.assert_array_equal(part, expected)
 
 
+@pytest.mark.parametrize("m,n_edges,seed", [(1, 0, 0), (1, 5, 1), (3, 300, 2), (50, 40, 3),
+                                             (700, 5000, 4), (4000, 600, 5)])
+def test_edge_group_matches_searchsorted(m, n_edges, seed):
+    """_density._group (Kruskal's lo of an edge, through _group_table's every 256th edge)
+    against np.searchsorted, with empty groups, one group and groups spanning many blocks."""
+    rng = np.random.default_rng(seed)
+    counts = rng.multinomial(n_edges, rng.dirichlet(np.full(m, 0.3)))
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    table = _density._group_table(start)
+    got = [_density._group(start, table, t) for t in range(n_edges)]
+    np.testing.assert_array_equal(got, np.searchsorted(start, np.arange(n_edges), side="right") - 1)
+
+
 def test_a_connected_graph_is_returned_as_it_came():
     balls = GranularBallClustering(min_capacity=5).fit(random_data("normal", 1500, 3, seed=8)).balls_
     dist, idx = nearest_centres(balls, 8)
