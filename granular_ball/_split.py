@@ -266,11 +266,3 @@ def split_nodes(Xw, w, order, side, lo, hi, center, radius, bound, far, weight, 
         fars[f, 0] = f1
         fars[f, 1] = f2
 
-
-@njit(cache=True)
-def keep_rows(a, rows):
-    """``a[:len(rows)] = a[rows]`` in place, ``rows`` ascending (each row moves forward or
-    stays), so that no copy of ``a`` is made."""
-    for r in range(rows.shape[0]):
-        if rows[r] != r:
-            a[r] = a[rows[r]]

@@ -400,10 +400,7 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
         n_nodes += 2 * k
         split = np.flatnonzero(accepted)
         del accepted
-        _split.keep_rows(children, split)     # the next level's centres, in place
-        center = children[:k].reshape(2 * k, -1)
-        if 2 * k <= width:             # most nodes stay whole: a copy lets the buffer go
-            center = center.copy()
+        center = children[split].reshape(2 * k, -1)   # the next level's centres
         del children
         level = {"lo": _pairs(level["lo"], mid, split), "hi": _pairs(mid, level["hi"], split),
                  "center": center, "radius": _pairs(stats[:, 0], stats[:, 2], split),
