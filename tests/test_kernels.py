@@ -13,6 +13,7 @@ from granular_ball import (
     _assign,
     _density,
     _kdtree,
+    _split,
     _tree,
 )
 from granular_ball import balls as balls_module
@@ -60,6 +61,95 @@ def test_split_matches_reference(kind, n, d, eta, capacity_mode, split_test, ite
                                  split_test=split_test, split_iterations=iterations).fit(X)
     expected = ref.split(X, eta, capacity_mode, split_test, iterations)
     assert ball_sets(gbc.balls_) == canonical(expected)
+
+
+def _sequential_sq(v):
+    """The squared norm summed in index order, as the kernels do (NumPy's sum is pairwise)."""
+    total = 0.0
+    for x in v:
+        total += x * x
+    return total
+
+
+def _reference_partition(X, w, order, lo, hi, s1, s2):
+    """Plain Python form of the partition: test row i; if it is at least as near to s1 as
+    to s2 keep it (i += 1), else swap it with row j (j -= 1); the children's weighted sums in
+    the order the rows were tested."""
+    X, w, order = X.copy(), w.copy(), order.copy()
+    sums, weights = [np.zeros(X.shape[1]), np.zeros(X.shape[1])], [0.0, 0.0]
+    i, j = lo, hi - 1
+    while i <= j:
+        second = int(_sequential_sq(X[i] - s1) > _sequential_sq(X[i] - s2))
+        wi = w[i] if w.size else 1.0
+        weights[second] += wi
+        for k in range(X.shape[1]):
+            sums[second][k] += wi * X[i, k]
+        if second:
+            X[[i, j]], order[[i, j]] = X[[j, i]], order[[j, i]]
+            if w.size:
+                w[[i, j]] = w[[j, i]]
+            j -= 1
+        else:
+            i += 1
+    c1 = sums[0] / (weights[0] if i > lo else 1.0)
+    c2 = sums[1] / (weights[1] if hi > i else 1.0)
+    return X, w, order, i, weights, c1, c2
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+@pytest.mark.parametrize("n,d,seed", [(1, 2, 0), (2, 1, 1), (57, 3, 2), (400, 8, 3), (300, 1, 4)])
+def test_partition_matches_reference(n, d, seed, weighted):
+    """_split.two_way_partition (sides first, then branch-free moves) against the plain loop:
+    the same rows in the same places, the same mid, weights and centres, bit for bit; on a
+    sub-range, with ties (rounded data) and seeds that put every row on one side."""
+    rng = np.random.default_rng(seed)
+    X = np.round(rng.normal(size=(n + 6, d)), 1)
+    w = rng.uniform(0.5, 2.0, n + 6) if weighted else np.empty(0)
+    lo, hi = 3, n + 3
+    for s1, s2 in [(X[lo], X[hi - 1]), (X[lo:hi].mean(0), X[lo:hi].mean(0)),
+                   (np.full(d, 1e3), np.full(d, -1e3)), (rng.normal(size=d), rng.normal(size=d))]:
+        ref = _reference_partition(X, w, np.arange(n + 6), lo, hi, s1, s2)
+        Xk, wk, order = X.copy(), w.copy(), np.arange(n + 6)
+        c1, c2 = np.empty(d), np.empty(d)
+        mid, w1, w2 = _split.two_way_partition(Xk, wk, order, lo, hi, np.array(s1, dtype=float),
+                                               np.array(s2, dtype=float), c1, c2,
+                                               np.empty(n + 6, dtype=np.bool_))
+        assert mid == ref[3] and (w1, w2) == tuple(ref[4])
+        for got, expected in zip((Xk, wk, order, c1, c2), ref[:3] + ref[5:]):
+            assert got.tobytes() == np.asarray(expected).tobytes()
+
+
+def _reference_refine(X, w, s1, s2, iterations):
+    """The 2-means steps in plain Python: each side's weighted mean of its rows, summed in row
+    order, stopping when a side empties."""
+    s1, s2 = s1.copy(), s2.copy()
+    for _ in range(iterations):
+        first = [_sequential_sq(x - s1) <= _sequential_sq(x - s2) for x in X]
+        if all(first) or not any(first):
+            break
+        for side, s in ((True, s1), (False, s2)):
+            total, weight = np.zeros(X.shape[1]), 0.0
+            for x, wi, f in zip(X, w, first):
+                if f == side:
+                    weight += wi
+                    for k in range(X.shape[1]):
+                        total[k] += wi * x[k]
+            s[:] = total / weight
+    return s1, s2
+
+
+@pytest.mark.parametrize("n,d,seed", [(2, 1, 0), (60, 3, 1), (500, 8, 2)])
+def test_refine_seeds_matches_reference(n, d, seed):
+    """_split.refine_seeds (both sums, weight 0 on the other side) against the plain form that
+    adds a row to its own side only: the same seeds bit for bit, weighted or not."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, d))
+    for w in (np.empty(0), rng.uniform(0.5, 2.0, n)):
+        s1, s2 = X[0] + 0.1, X[-1] - 0.1
+        expected = _reference_refine(X, w if w.size else np.ones(n), s1, s2, 3)
+        got1, got2 = s1.copy(), s2.copy()
+        _split.refine_seeds(X, w, 0, n, got1, got2, 3, np.empty(d), np.empty(d))
+        assert got1.tobytes() == expected[0].tobytes() and got2.tobytes() == expected[1].tobytes()
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
