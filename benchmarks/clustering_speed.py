@@ -39,7 +39,7 @@ from results_md import replace_section
 HERE = Path(__file__).resolve().parent
 METHODS = ("GB", "GB (Eq. 14)", "KMeans", "MiniBatchKMeans", "BisectingKMeans", "DBSCAN", "HDBSCAN", "NumPy reference")
 STARTUP_S = 5        # a fit's subprocess is stopped after cap + this (imports, loading the data)
-PASSES_PER_LEVEL = 6  # z2 search, 3 refinements, partition, the children's statistics (one pass for both; _split.py)
+PASSES_PER_LEVEL = 8  # z2 search, 3 refinements, the partition's sides, moves and sums, the children's statistics (_split.py)
 TARGET_N, TARGET_D = 1_000_000, 8   # the size the targets are stated at
 GOALS = {"KMeans": 1.0, "DBSCAN": 10.0, "HDBSCAN": 20.0}  # peer time / GB time to reach there
 SETTLE = 25  # a peer past the cap there gets one fit capped at SETTLE x the slower GB's time

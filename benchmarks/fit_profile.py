@@ -3,11 +3,13 @@
 Each case (blobs with 10 centres) is fitted by ``GranularBallClustering()`` after a small fit
 has compiled the kernels; the steps are the library's own functions, each timed where the fit
 calls it (a wrapper around the module attribute, so no step is run apart from the fit), and
-"other" is the rest of the fit (validation, copies, the edge sort, relabelling). The row steps'
-bytes: the split reads a node's rows once to find its second seed, once per refinement, once to
-partition them (and writes those it swaps) and once for its children's statistics, i.e.
-``clustering_speed.PASSES_PER_LEVEL`` passes per level over the rows still in a splittable node; the floor is those
-bytes over one core's read bandwidth (``clustering_speed.bandwidth``), both threads sharing it.
+"other" is the rest of the fit (validation, copies, the edge sort, relabelling); beside it,
+``KMeans(10, n_init=1)`` (issue 27's baseline) on the same data in the same process. The row
+steps' bytes: the split reads a node's rows once to find its second seed, once per refinement,
+three times to partition them (their sides, the moves, which also write, and the children's
+sums) and once for its children's statistics, i.e. ``clustering_speed.PASSES_PER_LEVEL``
+passes per level over the rows still in a splittable node; the floor is those bytes over one
+core's read bandwidth (``clustering_speed.bandwidth``), both threads sharing it.
 
     python benchmarks/fit_profile.py             # the tables into benchmarks/RESULTS.md, and printed
     python benchmarks/fit_profile.py --no-write  # printed only
@@ -100,6 +102,8 @@ def _split_passes(X, est):
 
 
 def profile(n, d, read_bw):
+    from sklearn.cluster import KMeans
+
     from granular_ball import GranularBallClustering
 
     X = blobs(n, d)
@@ -115,10 +119,16 @@ def profile(n, d, read_bw):
             total = time.perf_counter() - start
         runs.append((total, seconds))
     total, seconds = sorted(runs, key=lambda r: r[0])[REPEATS // 2]   # the median fit
+    kmeans = []                                # the issue's baseline, in the same process
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        KMeans(10, n_init=1, random_state=0).fit(X)
+        kmeans.append(time.perf_counter() - start)
     row_reads, levels = _split_passes(X, GranularBallClustering())
     passes = PASSES_PER_LEVEL                  # with the default 3 refinements
     split_bytes = row_reads * passes * d * X.itemsize
-    return {"n": n, "d": d, "total": total, "balls": est.balls_.n_balls, "levels": levels,
+    return {"n": n, "d": d, "total": total, "kmeans": float(np.median(kmeans)),
+            "balls": est.balls_.n_balls, "levels": levels,
             "steps": [(what, s) for (_, _, what), s in zip(steps, seconds)],
             "split_bytes_per_row": split_bytes / n, "split_floor": split_bytes / read_bw,
             "passes": passes}
@@ -129,7 +139,9 @@ def table(results, read_bw):
              f"threads; kernels compiled before); one core's read bandwidth {read_bw / 1e9:.1f} GB/s:", ""]
     for r in results:
         lines += [f"**{r['n']:.0e} x {r['d']}** ({r['balls']} balls, {r['levels']} split levels): "
-                  f"fit {r['total']:.2f} s", "", "| step | s | share |", "|---|---:|---:|"]
+                  f"fit {r['total']:.2f} s; `KMeans(10, n_init=1)` {r['kmeans']:.2f} s in the same "
+                  f"process ({r['total'] / r['kmeans']:.1f}x)", "", "| step | s | share |",
+                  "|---|---:|---:|"]
         other = r["total"] - sum(s for _, s in r["steps"])
         lines += [f"| {what} | {s:.3f} | {s / r['total']:.0%} |" for what, s in r["steps"]]
         lines += [f"| other (validation, copies, the edge sort, relabelling) | {other:.3f} | "
