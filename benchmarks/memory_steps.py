@@ -48,7 +48,7 @@ def worker(n, d, dtype):
         _reset_peak()
 
     points = np.array(X, order="C", copy=True)
-    order = np.arange(n, dtype=np.int64)
+    order = np.arange(n, dtype=B.row_id_dtype(n))
     mark("working copy of the rows and their order")
     tree = list(B.split_tree(points, order, est.min_capacity, B.CAPACITY_MODES[est.capacity_mode],
                              B.SPLIT_TESTS[est.split_test], est.split_iterations))

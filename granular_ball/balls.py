@@ -53,7 +53,8 @@ class GranularBalls(_RatioSearch):
         The training rows in ball order (``points[p]`` is input row ``order[p]``), in the input's
         floating dtype.
     order : ndarray of shape (n,)
-        Input row index at each position (ascending within each run of repeated rows).
+        Input row index at each position (ascending within each run of repeated rows); int32
+        below 2**31 rows (``row_id_dtype``), else int64.
     run_ptr, run_start : ndarray of shape (M + 1,) and (R,)
         In a ball that holds bitwise-equal rows, each distinct row's copies are contiguous (a
         run); ball ``b``'s runs start at positions ``run_start[run_ptr[b]:run_ptr[b + 1]]``,
@@ -317,8 +318,10 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     ascending, are the ids that ``order`` reports for X's rows (None: 0 .. n - 1), so that
     balls over a subset of a data set name that set's rows."""
     points = np.array(X, order="C", copy=True)
-    order = (np.arange(X.shape[0], dtype=np.int64) if rows is None
-             else np.array(rows, dtype=np.int64, copy=True))
+    if rows is None:
+        order = np.arange(X.shape[0], dtype=row_id_dtype(X.shape[0]))
+    else:                                   # ascending: the last id is the largest
+        order = np.array(rows, dtype=row_id_dtype(int(rows[-1]) + 1 if len(rows) else 0), copy=True)
     weights = None if sample_weight is None else np.array(sample_weight, np.float64, copy=True)
     tree = list(split_tree(points, order, int(min_capacity), CAPACITY_MODES[capacity_mode],
                            SPLIT_TESTS[split_test], int(split_iterations), weights))
@@ -326,6 +329,12 @@ def split_into_balls(X, min_capacity, capacity_mode="reject", split_test="dm", s
     balls = GranularBalls(points, order, *_leaves_last(X.shape[0], tree), weights)
     release_free_memory()           # the tree before it was renumbered
     return balls
+
+
+def row_id_dtype(n):
+    """The dtype of ``GranularBalls.order`` for row ids below ``n``: int32 where they fit (half
+    the memory of int64, a quarter of a float32 row of 8 features), else int64."""
+    return np.int32 if n < 2**31 else np.int64
 
 
 def _leaves_last(n, tree):

@@ -152,6 +152,17 @@ def test_refine_seeds_matches_reference(n, d, seed):
         assert got1.tobytes() == expected[0].tobytes() and got2.tobytes() == expected[1].tobytes()
 
 
+def test_row_ids_take_int32_where_they_fit():
+    """GranularBalls.order holds int32 row ids below 2**31 rows (the fit's memory), int64 from
+    there; a subset's ids (``rows``) by its largest id."""
+    X = random_data("normal", 500, 3, seed=0)
+    assert GranularBallClustering().fit(X).balls_.order.dtype == np.int32
+    assert balls_module.row_id_dtype(2**31 - 1) == np.int32
+    assert balls_module.row_id_dtype(2**31) == np.int64
+    balls = balls_module.split_into_balls(X[:100], 10, rows=np.arange(2**31, 2**31 + 100))
+    assert balls.order.dtype == np.int64 and balls.order.min() == 2**31
+
+
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
 def test_split_does_not_depend_on_the_number_of_workers(kind, n, d, eta):
     X = random_data(kind, n, d, seed=n + d)
