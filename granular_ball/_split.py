@@ -69,13 +69,8 @@ def range_stats(Xw, w, lo, hi, center):
 @njit(cache=True)
 def range_mean(Xw, w, lo, hi):
     """Weighted centre of rows ``[lo, hi)`` (Eq. 11's c), in float64."""
-    d = Xw.shape[1]
-    c = np.zeros(d)
-    for i in range(lo, hi):
-        wi = weight_of(w, i)
-        for k in range(d):
-            c[k] += wi * Xw[i, k]
-    return _divided(c, range_weight(w, lo, hi))
+    c = np.empty(Xw.shape[1])
+    return _divided(c, _tested_sum(Xw, w, lo, hi, np.int64(1), c))
 
 
 @njit(cache=True)
