@@ -44,9 +44,10 @@ def _steps():
             (balls, "nearest_centres", "merge: each ball's nearest centres (cKDTree or blocks)"),
             (_density, "core_distances", "merge: core distances"),
             (_density, "graph_edges", "merge: the graph's edges"),
-            (_density, "graph_parts", "merge: the graph's parts"),
-            (balls, "connected_graph", "merge: the parts joined (Boruvka)"),
-            (_density, "spanning_hierarchy", "merge: Kruskal's spanning tree and hierarchy"),
+            (_density, "edge_weights", "merge: the edges' weights"),
+            (_density, "spanning_forest", "merge: the spanning forest (Boruvka)"),
+            (balls, "joining_edges", "merge: the forest's parts joined (Boruvka)"),
+            (_density, "spanning_hierarchy", "merge: the single-linkage hierarchy"),
             (_density, "excess_of_mass", "merge: excess of mass"),
             (_density, "attach_noise", "merge: noise attached"),
             (GranularBallClustering, "_row_labels", "labels of the rows"))

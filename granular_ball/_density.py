@@ -7,7 +7,7 @@ dimensions nearly every ball overlaps its neighbours and the clusters chain into
 ball's core distance is its radius u when its mass reaches ``min_samples``, else the distance to
 the nearest ball centre at which its neighbours' masses reach ``min_samples``. The balls' graph
 links each ball to its k nearest ball centres with the mutual-reachability weight
-max(|c_i - c_j|, core_i, core_j), its parts joined (``balls.connected_graph``); its minimum
+max(|c_i - c_j|, core_i, core_j), its parts joined (``balls.joining_edges``); its minimum
 spanning tree is the single-linkage hierarchy,
 condensed with ``min_cluster_size`` of mass, and the clusters of largest stability
 sum_b mass_b (lambda_b - lambda_birth), lambda = 1 / distance, are kept. Balls left outside every
@@ -33,11 +33,39 @@ def _others(nbr_idx, i, k, out):
 
 
 @njit(cache=True)
-def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
-    """Core distance of each ball, from its k nearest other balls (``nbr_idx``/``nbr_dist``,
-    M x (k + 1), see ``_others``): u_i when |i| >= ``min_samples``, else the distance at which
-    the masses of i and its nearest balls reach ``min_samples`` (the k-th distance when they
-    never do), at least u_i."""
+def center_distance(centers, i, j):
+    """|c_i - c_j| in float64, the squares summed in four interleaved partial sums, the order
+    in which scipy's cKDTree sums them: a graph's weights are the distances its search ranked."""
+    d = centers.shape[1]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    k = 0
+    while k + 4 <= d:
+        a0 = np.float64(centers[i, k]) - np.float64(centers[j, k])
+        a1 = np.float64(centers[i, k + 1]) - np.float64(centers[j, k + 1])
+        a2 = np.float64(centers[i, k + 2]) - np.float64(centers[j, k + 2])
+        a3 = np.float64(centers[i, k + 3]) - np.float64(centers[j, k + 3])
+        s0 += a0 * a0
+        s1 += a1 * a1
+        s2 += a2 * a2
+        s3 += a3 * a3
+        k += 4
+    s = s0 + s1 + s2 + s3
+    while k < d:
+        a = np.float64(centers[i, k]) - np.float64(centers[j, k])
+        s += a * a
+        k += 1
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def core_distances(nbr_idx, centers, sizes, radii, min_samples):
+    """Core distance of each ball, from its k nearest other balls (``nbr_idx``, M x (k + 1),
+    see ``_others``; distances by ``center_distance``): u_i when |i| >= ``min_samples``, else
+    the distance at which the masses of i and its nearest balls reach ``min_samples`` (the
+    k-th distance when they never do), at least u_i."""
     m = nbr_idx.shape[0]
     k = nbr_idx.shape[1] - 1
     cols = np.empty(k, dtype=np.int64)
@@ -48,13 +76,13 @@ def core_distances(nbr_idx, nbr_dist, sizes, radii, min_samples):
             continue
         _others(nbr_idx, i, k, cols)
         mass = sizes[i]
-        reach = nbr_dist[i, cols[k - 1]]
+        reach = cols[k - 1]
         for r in cols:
             mass += sizes[nbr_idx[i, r]]
             if mass >= min_samples:
-                reach = nbr_dist[i, r]
+                reach = r
                 break
-        core[i] = max(core[i], reach)
+        core[i] = max(core[i], center_distance(centers, i, nbr_idx[i, reach]))
     return core
 
 
@@ -68,14 +96,13 @@ def _lists(nbr_idx, j, k, i, cols):
 
 
 @njit(cache=True)
-def graph_edges(nbr_idx, nbr_dist, core):
+def graph_edges(nbr_idx):
     """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
-    ``_others``) once, with weight max(|c_i - c_j|, core_i, core_j), grouped by lo = min(i, j)
-    and ordered by hi = max(i, j) within a group (a stable sort by weight then gives the order
-    Kruskal takes). Returns ``start`` (M + 1), ``hi`` and ``weight``: lo's edges are
-    ``start[lo]:start[lo + 1]``; ``hi`` has ``nbr_idx``'s dtype. A pair listed both ways is
-    taken from lo's list, and the arrays are sized to the pairs (not M k) before they are
-    filled, as they and the lists are the merge's peak of memory."""
+    ``_others``) once, grouped by lo = min(i, j) and ordered by hi = max(i, j) within a group.
+    Returns ``start`` (M + 1) and ``hi``: lo's edges are ``start[lo]:start[lo + 1]``; ``hi`` has
+    ``nbr_idx``'s dtype. The arrays are sized to the pairs (not M k) before they are filled, and
+    the weights come after (``edge_weights``), once the lists are gone: the lists and the edges
+    are the merge's peak of memory."""
     m = nbr_idx.shape[0]
     k = nbr_idx.shape[1] - 1
     cols = np.empty(k, dtype=np.int64)
@@ -90,7 +117,6 @@ def graph_edges(nbr_idx, nbr_dist, core):
         start[lo + 1] += start[lo]
     fill = start[:-1].copy()
     hi = np.empty(start[m], dtype=nbr_idx.dtype)
-    weight = np.empty(start[m])
     for i in range(m):
         for r in _others(nbr_idx, i, k, cols):
             j = np.int64(nbr_idx[i, r])
@@ -100,114 +126,121 @@ def graph_edges(nbr_idx, nbr_dist, core):
             p = fill[lo]
             while p > start[lo] and hi[p - 1] > max(i, j):     # insertion sort of lo's group
                 hi[p] = hi[p - 1]
-                weight[p] = weight[p - 1]
                 p -= 1
             hi[p] = max(i, j)
-            weight[p] = max(nbr_dist[i, r], max(core[i], core[j]))
             fill[lo] += 1
-    return start, hi, weight
+    return start, hi
 
 
 @njit(cache=True)
-def graph_parts(start, edge_hi):
-    """(number of parts, each ball's part) of the graph ``graph_edges`` returns, by a
-    disjoint-set forest (no copy of the edges), parts numbered in the order of their smallest
-    ball."""
+def edge_weights(start, edge_hi, centers, core):
+    """Each edge's mutual-reachability weight max(|c_lo - c_hi|, core_lo, core_hi)
+    (``center_distance``), for the graph of ``graph_edges``."""
+    weight = np.empty(edge_hi.shape[0])
+    for lo in range(start.shape[0] - 1):
+        for p in range(start[lo], start[lo + 1]):
+            hi = np.int64(edge_hi[p])
+            weight[p] = max(center_distance(centers, lo, hi), max(core[lo], core[hi]))
+    return weight
+
+
+@njit(cache=True)
+def _before(weight, s, t):
+    """Whether edge s comes before edge t in the order (weight, edge id): a strict total order,
+    so the minimum spanning forest under it is unique."""
+    return weight[s] < weight[t] or (weight[s] == weight[t] and s < t)
+
+
+@njit(cache=True)
+def spanning_forest(start, edge_hi, weight):
+    """The minimum spanning forest of the graph of ``graph_edges`` under the order (weight,
+    lo, hi), by Borůvka's rounds: each component takes its first outgoing edge in that order
+    until none has one. The same forest as Kruskal's over that order, with no sort of the
+    edges and no copy of them. Returns the forest's edge ids, ascending, and each ball's part
+    (its tree of the forest), the parts numbered in the order of their smallest ball."""
     m = start.shape[0] - 1
     parent = np.arange(m)
-    for lo in range(m):
-        for p in range(start[lo], start[lo + 1]):
-            union(parent, lo, np.int64(edge_hi[p]))
-    part = np.empty(m, dtype=np.int64)
+    best = np.empty(m, dtype=np.int64)
+    best_lo = np.empty(m, dtype=np.int64)
+    chosen = np.empty(max(m - 1, 0), dtype=np.int64)
+    n_chosen = 0
+    while True:
+        best[:] = -1
+        for lo in range(m):
+            a = find(parent, lo)
+            for t in range(start[lo], start[lo + 1]):
+                b = find(parent, np.int64(edge_hi[t]))
+                if a == b:
+                    continue
+                if best[a] < 0 or _before(weight, t, best[a]):
+                    best[a] = t
+                    best_lo[a] = lo
+                if best[b] < 0 or _before(weight, t, best[b]):
+                    best[b] = t
+                    best_lo[b] = lo
+        added = 0
+        for c in range(m):
+            t = best[c]
+            if t < 0:
+                continue
+            a = find(parent, best_lo[c])
+            b = find(parent, np.int64(edge_hi[t]))
+            if a != b:        # the edge both its components took is added once
+                union(parent, a, b)
+                chosen[n_chosen] = t
+                n_chosen += 1
+                added += 1
+        if added == 0:
+            break
+    part = best                   # reused: a part's root is its smallest ball (``union``)
     n_parts = 0
     for i in range(m):
-        top = find(parent, i)               # the part's smallest ball, labelled before i
+        top = find(parent, i)
         if top == i:
             part[i] = n_parts
             n_parts += 1
         else:
             part[i] = part[top]
-    return n_parts, part
-
-
-GROUP_SHIFT = 8  # _group_table holds the group of every 2**GROUP_SHIFT-th edge
+    return np.sort(chosen[:n_chosen]), part
 
 
 @njit(cache=True)
-def _group_table(start):
-    """``table[b]``: the group of edge ``b << GROUP_SHIFT``, then M - 1 (``start`` ascending,
-    M + 1 long): ``_group`` then searches only between two entries, a few groups that lie
-    together in memory, not all of ``start``."""
-    m = start.shape[0] - 1
-    n_edges = start[m]
-    table = np.empty((n_edges >> GROUP_SHIFT) + 2, dtype=np.int64)
+def edge_lo(start, edges):
+    """The lo ball of each of ``edges`` (ids into ``graph_edges``' arrays, ascending)."""
+    lo = np.empty(edges.shape[0], dtype=np.int64)
     g = 0
-    for b in range(table.shape[0] - 1):
-        t = min(b << GROUP_SHIFT, max(n_edges - 1, 0))
-        while g < m - 1 and start[g + 1] <= t:
+    for e in range(edges.shape[0]):
+        while start[g + 1] <= edges[e]:
             g += 1
-        table[b] = g
-    table[table.shape[0] - 1] = max(m - 1, 0)
-    return table
-
-
-@njit(cache=True)
-def _group(start, table, t):
-    """The group s with start[s] <= t < start[s + 1] (``start`` ascending, t < start[-1];
-    ``table`` from ``_group_table``)."""
-    b = t >> GROUP_SHIFT
-    lo, hi = table[b], table[b + 1]
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        if start[mid] <= t:
-            lo = mid
-        else:
-            hi = mid - 1
+        lo[e] = g
     return lo
 
 
 @njit(cache=True)
-def spanning_hierarchy(start, edge_hi, edge_w, order, sizes):
-    """Kruskal's minimum spanning forest of the edges of ``graph_edges`` (lo's edges are
-    ``start[lo]:start[lo + 1]``), taken in ``order`` (by ascending weight; an index array, so
-    that the edges are not copied in that order), and its single-linkage hierarchy.
-
-    Returns the forest's edges (a, b) in order and the hierarchy: forest edge e makes internal
-    node M + e, which joins nodes ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at
-    ``height[e]``, the edge's weight; ``mass`` is the weight of the rows below each node (``sizes``: each ball's, float64).
-    """
+def spanning_hierarchy(edge_a, edge_b, height, sizes):
+    """The single-linkage hierarchy of a spanning forest whose edges (a, b) come in ascending
+    order of ``height``: forest edge e makes internal node M + e, which joins nodes
+    ``left[e]`` and ``right[e]`` (balls are nodes 0 .. M-1) at ``height[e]``. Returns left,
+    right and ``mass``, the weight of the rows below each node (``sizes``: each ball's,
+    float64)."""
     m = sizes.shape[0]
+    n_edges = edge_a.shape[0]
     parent = np.arange(m)
     node_of = np.arange(m)
-    n_edges = order.shape[0]
-    tree_a = np.empty(m - 1, dtype=np.int64)
-    tree_b = np.empty(m - 1, dtype=np.int64)
-    left = np.empty(m - 1, dtype=np.int64)
-    right = np.empty(m - 1, dtype=np.int64)
-    height = np.empty(m - 1)
-    mass = np.empty(2 * m - 1)
+    left = np.empty(n_edges, dtype=np.int64)
+    right = np.empty(n_edges, dtype=np.int64)
+    mass = np.empty(m + n_edges)
     for i in range(m):      # a loop, not mass[:m] = sizes: that slice is slow to compile
         mass[i] = sizes[i]
-    table = _group_table(start)
-    e = 0
-    for s in range(n_edges):
-        t = order[s]
-        a = _group(start, table, t)
-        b = np.int64(edge_hi[t])        # one type for both: find compiles once
-        ra = find(parent, a)
-        rb = find(parent, b)
-        if ra == rb:
-            continue
-        tree_a[e] = a
-        tree_b[e] = b
+    for e in range(n_edges):
+        ra = find(parent, edge_a[e])
+        rb = find(parent, edge_b[e])
         left[e] = node_of[ra]
         right[e] = node_of[rb]
-        height[e] = edge_w[t]
         mass[m + e] = mass[node_of[ra]] + mass[node_of[rb]]
         parent[rb] = ra
         node_of[ra] = m + e
-        e += 1
-    return tree_a[:e], tree_b[:e], left[:e], right[:e], height[:e], mass[:m + e]
+    return left, right, mass
 
 
 @njit(cache=True)

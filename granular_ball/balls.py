@@ -511,16 +511,18 @@ QUERY_ROWS = 8192  # balls per cKDTree query
 
 
 def nearest_centres(balls, k, workers=None, eps=0.0):
-    """(distances, ids), each M x (k + 1): every ball itself and its k nearest other ball
-    centres, nearest first (``_density._others`` finds the ball itself where a coinciding
-    centre comes before it); ids are int32 below 2**31 balls. With ``eps`` > 0 the r-th listed
-    centre is at most (1 + eps) times as far as the exact r-th (cKDTree's ``eps``; the block
-    search skips what is farther than its k-th over 1 + eps). The block search puts the ball
-    first and breaks ties to the smaller id; cKDTree's order among ties is its own. Below
-    ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers (leaves of 64 centres, faster
-    here than its default 16), ``QUERY_ROWS`` balls at a time, so that its int64 ids never exist
-    for all balls at once; from there on the block search of ``_knn``: a k-d tree prunes well in
-    a few dimensions and poorly in many, where the blocks' matrix products win. The blocks are
+    """Ids (M x (k + 1)) of every ball itself and its k nearest other ball centres, nearest
+    first (``_density._others`` finds the ball itself where a coinciding centre comes before
+    it); int32 below 2**31 balls. Their distances are not kept: the density merge measures the
+    pairs it uses (``_density.center_distance``), so that no M x (k + 1) float64 array exists
+    beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps) times as far
+    as the exact r-th (cKDTree's ``eps``; the block search skips what is farther than its k-th
+    over 1 + eps). The block search puts the ball first and breaks ties to the smaller id;
+    cKDTree's order among ties is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's
+    cKDTree answers (leaves of 64 centres, faster here than its default 16), ``QUERY_ROWS``
+    balls at a time, so that its int64 ids and float64 distances never exist for all balls at
+    once; from there on the block search of ``_knn``: a k-d tree prunes well in a few
+    dimensions and poorly in many, where the blocks' matrix products win. The blocks are
     subtrees of the split tree, so balls without one (``BallSummaries``) take cKDTree always."""
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
@@ -530,12 +532,10 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
         from scipy.spatial import cKDTree
 
         tree = cKDTree(centers, leafsize=64)
-        dist = np.empty((m, k + 1))
         for start in range(0, m, QUERY_ROWS):
             stop = min(start + QUERY_ROWS, m)
-            dist[start:stop], idx[start:stop] = tree.query(centers[start:stop], k + 1, eps=eps,
-                                                           workers=workers)
-        return dist, idx
+            idx[start:stop] = tree.query(centers[start:stop], k + 1, eps=eps, workers=workers)[1]
+        return idx
     first, stop = _tree.subtree_ball_range(balls.tree_left, balls.tree_right, balls.tree_ball)
     nodes = _knn.blocks(balls.tree_left, balls.tree_right, first, stop, BLOCK_SIZE)
     dist = np.full((m, k + 1), np.inf)
@@ -548,7 +548,7 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
             1.0 / (1.0 + eps))
     with threadpool_limits(1, user_api="blas"):  # the parts are threads already: no BLAS threads inside
         run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
-    return dist, idx
+    return idx
 
 
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,
@@ -562,23 +562,30 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     k = min(int(n_neighbors), m - 1)
     if k == 0 or n_clusters == 1:
         return np.zeros(m, dtype=np.int64)
-    dist, idx = nearest_centres(balls, k, eps=graph_eps)
-    core = _density.core_distances(idx, dist, balls.masses, balls.radii, int(min_samples))
-    start, edge_hi, weight = _density.graph_edges(idx, dist, core)
-    del dist, idx                                   # the peak of memory was the edges' build
+    centers = balls.centers
+    idx = nearest_centres(balls, k, eps=graph_eps)
+    release_free_memory()                # the search's tree and its blocks' answers
+    core = _density.core_distances(idx, centers, balls.masses, balls.radii, int(min_samples))
+    start, edge_hi = _density.graph_edges(idx)
+    del idx                              # the lists, and then the weights: the peak of memory
     release_free_memory()
-    n_parts, part = _density.graph_parts(start, edge_hi)
-    if n_parts > 1:                # the graph's parts joined before the hierarchy is built
-        start, edge_hi, weight = connected_graph(balls.centers, core, start, edge_hi, weight, part)
-        release_free_memory()
-    del part
-    by_weight = np.argsort(weight, kind="stable")   # (weight, lo, hi) order
-    ea, eb, left, right, height, mass = _density.spanning_hierarchy(
-        start, edge_hi, weight, by_weight, balls.masses)
+    weight = _density.edge_weights(start, edge_hi, centers, core)
+    forest, part = _density.spanning_forest(start, edge_hi, weight)
+    ea, eb, height = _density.edge_lo(start, forest), edge_hi[forest].astype(np.int64), weight[forest]
     scale = max(float(weight.max()), float(balls.radii.max()))
+    n_parts = m - forest.shape[0]
+    del start, edge_hi, weight, forest
+    release_free_memory()
+    if n_parts > 1:                # the graph's parts joined before the hierarchy is built
+        ja, jb, jw = joining_edges(centers, core, part)
+        ea, eb, height = np.concatenate([ea, ja]), np.concatenate([eb, jb]), np.concatenate([height, jw])
+        scale = max(scale, float(jw.max()))
+    del part
+    by_weight = np.lexsort((eb, ea, height))      # Kruskal's order: (weight, lo, hi)
+    ea, eb, height = ea[by_weight], eb[by_weight], height[by_weight]
+    left, right, mass = _density.spanning_hierarchy(ea, eb, height, balls.masses)
     if scale == 0.0:
         return np.zeros(m, dtype=np.int64)
-    del start, edge_hi, weight, by_weight
     if n_clusters is None:
         labels = _density.excess_of_mass(left, right, height, mass, core, int(min_cluster_size),
                                          scale * 1e-12)
@@ -591,8 +598,8 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     return np.argsort(np.argsort(first))[inverse].astype(np.int64)
 
 
-def connected_graph(centers, core, start, edge_hi, weight, part):
-    """The balls' graph (``_density.graph_edges``' arrays) joined into one component.
+def joining_edges(centers, core, part):
+    """The edges that join the balls' graph into one component: (lo, hi, weight), by (lo, hi).
 
     A graph of each ball's k nearest centres can fall apart where HDBSCAN's spanning tree, over
     all pairs, is whole; the forest's trees would then each be born at lambda = 0, so a tree
@@ -601,14 +608,13 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
     centres to another part (exact, over a k-d tree of the centres whose search skips a part's
     own nodes, ``_kdtree.nearest_other_part``; among equal distances, the smallest pair),
     weighing the mutual-reachability distance max(|c_i - c_j|, core_i, core_j), until one part
-    is left. ``part`` is each ball's part of the graph (``_density.graph_parts``). A connected graph is
-    returned as it came."""
-    m = centers.shape[0]
+    is left. ``part`` is each ball's part of the graph (``_density.spanning_forest``). Each edge
+    joins two parts, so they are a tree over the parts, and every one of them is in the
+    spanning tree of the joined graph."""
     n_parts = int(part.max()) + 1
-    if n_parts == 1:
-        return start, edge_hi, weight
-    nearest = (_nearest_by_axis if n_parts <= AXIS_MAX_PARTS else _nearest_in_tree)(centers, part)
     new = {}                                         # (lo, hi): weight
+    if n_parts > 1:
+        nearest = (_nearest_by_axis if n_parts <= AXIS_MAX_PARTS else _nearest_in_tree)(centers, part)
     while n_parts > 1:
         largest = int(np.argmax(np.bincount(part)))
         found = nearest(part, n_parts, largest)
@@ -632,27 +638,17 @@ def connected_graph(centers, core, start, edge_hi, weight, part):
         label = {}                       # the joined parts, in the order of their smallest ball
         joined = np.array([label.setdefault(find(p), len(label)) for p in range(n_parts)])
         part, n_parts = joined[part], len(label)
-    del nearest, part
-    release_free_memory()
-    # Each new pair joins two parts, so it is no edge of the k-nearest graph: it goes into its lo's
-    # group at its place by hi, and the graph's arrays are copied once, not sorted again.
     pairs = sorted(new)
-    lo = np.array([a for a, _ in pairs], dtype=np.int64)
-    hi = np.array([b for _, b in pairs], dtype=np.int64)
-    at = np.array([start[a] + np.searchsorted(edge_hi[start[a]:start[a + 1]], b) for a, b in pairs],
-                  dtype=np.int64)
-    grown = start.copy()
-    grown[1:] += np.cumsum(np.bincount(lo, minlength=m))
-    return (grown, np.insert(edge_hi, at, hi.astype(edge_hi.dtype)),
-            np.insert(weight, at, np.array([new[p] for p in pairs])))
+    return (np.array([a for a, _ in pairs], dtype=np.int64), np.array([b for _, b in pairs], dtype=np.int64),
+            np.array([new[p] for p in pairs], dtype=np.float64))
 
 
-AXIS_MAX_PARTS = 64  # parts up to which connected_graph measures them pair by pair
+AXIS_MAX_PARTS = 64  # parts up to which joining_edges measures them pair by pair
 AXIS_WORK = 64  # pairs per ball that those sweeps may measure before the k-d tree takes over
 
 
 def _nearest_in_tree(centers, part):
-    """``connected_graph``'s search of each part's nearest pair to another part (a function of
+    """``joining_edges``'s search of each part's nearest pair to another part (a function of
     the parts, their number and the part left out), over a k-d tree of the centres
     (``_kdtree.nearest_other_part``)."""
     m = centers.shape[0]

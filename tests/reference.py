@@ -160,7 +160,7 @@ def parts_of(m, edges):
 
 
 def bridges(dist, core, edges):
-    """The edges that join the graph's parts (balls.connected_graph): in rounds, every part
+    """The edges that join the graph's parts (balls.joining_edges): in rounds, every part
     but the largest (most balls; ties: the lowest number) takes the nearest pair of centres from
     it to another part (ties: the smaller pair), weighing max(d, core_i, core_j)."""
     m = dist.shape[0]

@@ -228,7 +228,7 @@ def test_density_merge_matches_reference(kind, n, d, eta, capacity_mode, min_clu
     balls = GranularBallClustering(min_capacity=eta, capacity_mode=capacity_mode).fit(
         random_data(kind, n, d, seed=7)).balls_
     k = min(balls_module.GRAPH_NEIGHBORS, balls.n_balls - 1)
-    listed = nearest_centres(balls, k, eps=balls_module.GRAPH_EPS)[1] if k else None
+    listed = nearest_centres(balls, k, eps=balls_module.GRAPH_EPS) if k else None
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, eta, min_cluster_size,
                                  k=k, listed=listed)
     got = merge_by_density(balls, eta, min_cluster_size)
@@ -256,7 +256,7 @@ def test_estimator_passes_its_graph_settings_to_the_density_merge(graph_neighbor
                                  graph_eps=graph_eps).fit(X)
     assert asked == [(graph_neighbors, graph_eps)]
     balls = gbc.balls_
-    listed = nearest_centres(balls, graph_neighbors, eps=graph_eps)[1] if graph_eps else None
+    listed = nearest_centres(balls, graph_neighbors, eps=graph_eps) if graph_eps else None
     expected = ref.density_merge(balls.centers, balls.radii, balls.sizes, 5, 25, k=graph_neighbors,
                                  listed=listed)
     assert same_partition(balls.ball_labels, expected)
@@ -268,7 +268,7 @@ def test_estimator_passes_its_graph_settings_to_the_density_merge(graph_neighbor
 @pytest.mark.parametrize("k,seed,d", [(1, 0, 2), (1, 1, 2), (2, 2, 2), (3, 3, 2), (1, 4, 20), (2, 5, 13)])
 @pytest.mark.parametrize("by_axis", [False, True])
 def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis, monkeypatch):
-    """balls.connected_graph against reference.bridges: Borůvka's rounds over the parts of a
+    """balls.joining_edges against reference.bridges: Borůvka's rounds over the parts of a
     k-nearest graph, each part but the largest joined by its nearest pair of centres, found
     in the k-d tree or by the sweeps along the parts' axes (``by_axis``)."""
     monkeypatch.setattr(balls_module, "AXIS_WORK" if by_axis else "AXIS_MAX_PARTS", 10**9 if by_axis else 0)
@@ -276,24 +276,21 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
     centers = np.concatenate([rng.normal(size=(60, d)), rng.normal(size=(25, d)) + 40,
                               rng.normal(size=(5, d)) - 30, rng.normal(size=(7, d)) + np.eye(d)[0] * 15])
     core = rng.uniform(0, 0.5, size=len(centers))
-    dist, idx = ref.nearest_centres(centers, k)
+    _, idx = ref.nearest_centres(centers, k)
     listed = np.array([[i] + nbrs for i, nbrs in enumerate(idx)], dtype=np.int32)
-    true_dist = np.take_along_axis(dist, listed.astype(np.int64), axis=1)
-    start, hi, weight = _density.graph_edges(listed, true_dist, core)
+    start, hi = _density.graph_edges(listed)
+    weight = _density.edge_weights(start, hi, centers, core)
     lo = np.repeat(np.arange(len(centers)), np.diff(start))
-    start2, hi2, weight2 = balls_module.connected_graph(
-        centers, core, start, hi, weight, _density.graph_parts(start, hi)[1])
-    lo2 = np.repeat(np.arange(len(centers)), np.diff(start2))
-    got = {(int(a), int(b)): w for a, b, w in zip(lo2, hi2, weight2)}
-    base = {(int(a), int(b)): w for a, b, w in zip(lo, hi, weight)}
-    expected = ref.bridges(ref.nearest_centres(centers, 1)[0], core, list(base))
-    assert set(got) == set(base) | set(expected) and len(got) == len(base) + len(expected)
+    part = _density.spanning_forest(start, hi, weight)[1]
+    ja, jb, jw = balls_module.joining_edges(centers, core, part)
+    base = [(int(a), int(b)) for a, b in zip(lo, hi)]
+    expected = ref.bridges(ref.nearest_centres(centers, 1)[0], core, base)
+    got = {(int(a), int(b)): w for a, b, w in zip(ja, jb, jw)}
+    assert list(got) == sorted(expected) and not set(got) & set(base)
     for pair, w in expected.items():
         assert got[pair] == pytest.approx(w, rel=1e-12)
-    assert max(ref.parts_of(len(centers), list(got))) == 0 and len(expected) >= 2
-    assert hi2.dtype == hi.dtype and np.all(np.diff(lo2) >= 0)
-    for a in range(len(centers)):                       # each group ordered by hi
-        assert np.all(np.diff(hi2[start2[a]:start2[a + 1]]) > 0)
+    assert max(ref.parts_of(len(centers), base + list(got))) == 0 and len(expected) >= 2
+    assert ja.dtype == jb.dtype == np.int64 and np.all(ja < jb)
 
 
 @pytest.mark.parametrize("m,d,n_parts,grid", [(300, 2, 7, False), (200, 1, 40, False),
@@ -302,7 +299,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
 @pytest.mark.parametrize("search", ["tree", "axis"])
 @pytest.mark.parametrize("joined", [False, True])
 def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search, joined, monkeypatch):
-    """connected_graph's searches against all pairs: per part, the nearest pair of centres to
+    """joining_edges' searches against all pairs: per part, the nearest pair of centres to
     another part, the smallest pair (min, max) among equal distances (integer grids, with
     parts drawn at random, tie often and repeat centres across parts; on Gaussian centres the
     parts are slabs of the space, whose nodes the k-d tree skips whole); the skipped part, the
@@ -333,7 +330,7 @@ def test_each_parts_nearest_pair_against_brute_force(m, d, n_parts, grid, search
 
 def test_parts_that_interleave_are_left_to_the_tree():
     """The sweeps give up past AXIS_WORK measured pairs per ball (two interleaved half circles)
-    and answer where the parts lie apart along their axis (two blobs); connected_graph then
+    and answer where the parts lie apart along their axis (two blobs); joining_edges then
     joins the half circles through the tree, as it would have anyway."""
     rng = np.random.default_rng(11)
     t = rng.uniform(0, np.pi, 4000)
@@ -345,11 +342,9 @@ def test_parts_that_interleave_are_left_to_the_tree():
     found = balls_module._nearest_by_axis(blobs, part)(part, 2, 0)
     tree = balls_module._nearest_in_tree(blobs, part)(part, 2, 0)
     assert found is not None and np.array_equal(found[0], tree[0]) and np.array_equal(found[1], tree[1])
-    start = np.zeros(4001, dtype=np.int64)           # a graph without edges, in two parts
-    joined = balls_module.connected_graph(moons, np.zeros(4000), start, np.empty(0, np.int32),
-                                          np.empty(0), part)
+    ja, jb, _ = balls_module.joining_edges(moons, np.zeros(4000), part)
     expected = balls_module._nearest_in_tree(moons, part)(part, 2, 0)
-    assert joined[1].tolist() == [expected[1][1, 1]] and joined[0][expected[1][1, 0] + 1] == 1
+    assert ja.tolist() == [expected[1][1, 0]] and jb.tolist() == [expected[1][1, 1]]
 
 
 @pytest.mark.parametrize("case", ["random", "grid", "tiny axis", "beyond squares"])
@@ -385,50 +380,74 @@ def test_the_sweeps_answer_bit_for_bit_as_the_tree(case, monkeypatch):
         assert tree[0].tobytes() == axis[0].tobytes()
 
 
-@pytest.mark.parametrize("m,n_edges,seed", [(1, 0, 0), (7, 0, 1), (40, 25, 2), (300, 280, 3),
-                                             (300, 1500, 4), (2000, 1900, 5)])
-def test_graph_parts_matches_scipy(m, n_edges, seed):
-    """_density.graph_parts against scipy's connected_components (undirected) on random graphs
-    in graph_edges' layout (lo groups, hi > lo ascending within a group): the same parts,
-    numbered in the order of their smallest ball."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
+def _random_graph(m, n_edges, seed, ties):
+    """A random graph in graph_edges' layout (lo groups, hi > lo ascending within a group), its
+    weights drawn from a few values when ``ties``."""
     rng = np.random.default_rng(seed)
-    pairs = {tuple(sorted(p)) for p in rng.integers(0, m, size=(n_edges, 2)) if p[0] != p[1]}
-    pairs = sorted(pairs)
+    pairs = sorted({tuple(sorted(p)) for p in rng.integers(0, m, size=(n_edges, 2)) if p[0] != p[1]})
     lo = np.array([a for a, _ in pairs], dtype=np.int64)
     hi = np.array([b for _, b in pairs], dtype=np.int32)
     start = np.concatenate([[0], np.cumsum(np.bincount(lo, minlength=m))]).astype(np.int64)
-    n_parts, part = _density.graph_parts(start, hi)
-    expected_n, expected = connected_components(
-        csr_matrix((np.ones(len(pairs)), hi, start), shape=(m, m)), directed=False)
-    assert n_parts == expected_n
-    np.testing.assert_array_equal(part, expected)
+    weight = rng.integers(0, 4, len(pairs)).astype(float) if ties else rng.uniform(size=len(pairs))
+    return start, lo, hi, weight
 
 
-@pytest.mark.parametrize("m,n_edges,seed", [(1, 0, 0), (1, 5, 1), (3, 300, 2), (50, 40, 3),
-                                             (700, 5000, 4), (4000, 600, 5)])
-def test_edge_group_matches_searchsorted(m, n_edges, seed):
-    """_density._group (Kruskal's lo of an edge, through _group_table's every 256th edge)
-    against np.searchsorted, with empty groups, one group and groups spanning many blocks."""
-    rng = np.random.default_rng(seed)
-    counts = rng.multinomial(n_edges, rng.dirichlet(np.full(m, 0.3)))
-    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    table = _density._group_table(start)
-    got = [_density._group(start, table, t) for t in range(n_edges)]
-    np.testing.assert_array_equal(got, np.searchsorted(start, np.arange(n_edges), side="right") - 1)
+@pytest.mark.parametrize("m,n_edges,seed", [(1, 0, 0), (7, 0, 1), (40, 25, 2), (300, 280, 3),
+                                             (300, 1500, 4), (2000, 1900, 5), (2000, 12000, 6)])
+@pytest.mark.parametrize("ties", [False, True])
+def test_spanning_forest_is_kruskals(m, n_edges, seed, ties):
+    """_density.spanning_forest (Borůvka) against Kruskal's forest over (weight, lo, hi) in
+    plain Python, with many equal weights and graphs in several parts; its parts against
+    scipy's connected_components, numbered in the order of their smallest ball."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    start, lo, hi, weight = _random_graph(m, n_edges, seed, ties)
+    up = list(range(m))
+
+    def top(i):
+        while up[i] != i:
+            i = up[i]
+        return i
+
+    expected = []
+    for t in sorted(range(len(hi)), key=lambda t: (weight[t], lo[t], hi[t])):
+        a, b = top(lo[t]), top(hi[t])
+        if a != b:
+            up[max(a, b)] = min(a, b)
+            expected.append(t)
+    forest, part = _density.spanning_forest(start, hi, weight)
+    np.testing.assert_array_equal(forest, sorted(expected))
+    n_parts, parts = connected_components(csr_matrix((np.ones(len(hi)), hi, start), shape=(m, m)),
+                                          directed=False)
+    assert m - len(forest) == n_parts
+    np.testing.assert_array_equal(part, parts)
+    np.testing.assert_array_equal(_density.edge_lo(start, forest), lo[forest])
 
 
-def test_a_connected_graph_is_returned_as_it_came():
+def test_a_connected_graph_needs_no_joining_edge():
     balls = GranularBallClustering(min_capacity=5).fit(random_data("normal", 1500, 3, seed=8)).balls_
-    dist, idx = nearest_centres(balls, 8)
-    core = _density.core_distances(idx, dist, balls.masses, balls.radii, 5)
-    graph = _density.graph_edges(idx, dist, core)
-    n_parts, part = _density.graph_parts(graph[0], graph[1])
-    assert n_parts == 1
-    assert all(a is b for a, b in zip(balls_module.connected_graph(balls.centers, core, *graph, part),
-                                      graph))
+    start, hi = _density.graph_edges(nearest_centres(balls, 8))
+    forest, part = _density.spanning_forest(start, hi, np.ones(hi.shape[0]))
+    assert len(forest) == balls.n_balls - 1 and not part.any()
+    assert all(len(a) == 0 for a in balls_module.joining_edges(balls.centers, np.zeros(balls.n_balls), part))
+
+
+@pytest.mark.parametrize("d", [1, 3, 4, 5, 8, 13])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_center_distance_is_the_one_cktree_ranks_by(d, dtype):
+    """_density.center_distance bit for bit as scipy's cKDTree measures the pairs it returns
+    (so that a graph's weights are the distances of its search), and within rounding of
+    np.linalg.norm; float32 centres measured in float64."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(d)
+    centers = (rng.normal(size=(3000, d)) * 10.0 ** rng.integers(-3, 4)).astype(dtype)
+    dist, idx = cKDTree(centers).query(centers, 6, eps=0.5)
+    got = np.array([[_density.center_distance(centers, i, j) for j in row] for i, row in enumerate(idx)])
+    assert got.tobytes() == dist.tobytes()
+    exact = np.linalg.norm(centers.astype(np.float64)[:, None] - centers.astype(np.float64)[idx], axis=2)
+    np.testing.assert_allclose(got, exact, rtol=1e-14)
 
 
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
@@ -436,34 +455,32 @@ def test_a_connected_graph_is_returned_as_it_came():
 @pytest.mark.parametrize("blocks", [False, True])
 @pytest.mark.parametrize("eps", [0.5, 2.0])
 def test_approximate_neighbours_are_within_their_factor(kind, n, d, eta, blocks, eps, monkeypatch):
-    """eps > 0: the listed centres are other balls at their true distances, and the r-th listed
-    distance is at most (1 + eps) times the exact r-th one, in cKDTree and in the block search."""
+    """eps > 0: the listed centres are other balls, and the r-th listed one's distance is at
+    most (1 + eps) times the exact r-th one, in cKDTree and in the block search."""
     if blocks:
         monkeypatch.setattr(balls_module, "BLOCK_SEARCH_FEATURES", 1)
         monkeypatch.setattr(balls_module, "BLOCK_SIZE", 7)
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
     k = min(8, balls.n_balls - 1)
-    dist, idx = nearest_centres(balls, k, eps=eps)
+    idx = nearest_centres(balls, k, eps=eps)
     all_dist, _ = ref.nearest_centres(balls.centers, k)
     exact = np.sort(all_dist + np.diag(np.full(balls.n_balls, np.inf)), axis=1)[:, :k]
     for i in range(balls.n_balls):
         others = [r for r in range(k + 1) if idx[i, r] != i][:k]
         assert len(set(idx[i, others].tolist())) == k
-        np.testing.assert_allclose(dist[i, others], all_dist[i, idx[i, others]], rtol=1e-12, atol=1e-12)
-        assert np.all(dist[i, others] <= (1 + eps) * exact[i] + 1e-12)
+        assert np.all(all_dist[i, idx[i, others]] <= (1 + eps) * exact[i] + 1e-12)
 
 
-def _graph_edges_reference(idx, dist, core):
+def _graph_edges_reference(idx, centers, core):
     """The balls' graph from its definition: j among i's first k listed balls other than i, each
-    pair once as (lo, hi) with the distance from lo's list when both list it, in (lo, hi) order."""
+    pair once as (lo, hi), weighing max(|c_lo - c_hi|, core_lo, core_hi), in (lo, hi) order."""
     k = idx.shape[1] - 1
     weight = {}
     for i in range(idx.shape[0]):
         for r in [r for r in range(k + 1) if idx[i, r] != i][:k]:
             j = int(idx[i, r])
             pair = (min(i, j), max(i, j))
-            if pair not in weight or i == pair[0]:
-                weight[pair] = max(dist[i, r], core[i], core[j])
+            weight[pair] = max(np.linalg.norm(centers[i] - centers[j]), core[i], core[j])
     pairs = sorted(weight)
     start = np.searchsorted([lo for lo, _ in pairs], np.arange(idx.shape[0] + 1))
     return start, np.array([hi for _, hi in pairs]), np.array([weight[p] for p in pairs])
@@ -474,20 +491,22 @@ def _graph_edges_reference(idx, dist, core):
 def test_graph_edges_match_their_definition(kind, n, d, eta, k):
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=10)).balls_
     k = min(k, balls.n_balls - 1)
-    dist, idx = nearest_centres(balls, k)
-    core = _density.core_distances(idx, dist, balls.sizes, balls.radii, eta)
-    for got, expected in zip(_density.graph_edges(idx, dist, core),
-                             _graph_edges_reference(idx, dist, core)):
-        np.testing.assert_array_equal(got, expected)
+    idx = nearest_centres(balls, k)
+    core = _density.core_distances(idx, balls.centers, balls.sizes, balls.radii, eta)
+    start, hi, weight = _graph_edges_reference(idx, balls.centers, core)
+    got_start, got_hi = _density.graph_edges(idx)
+    np.testing.assert_array_equal(got_start, start)
+    np.testing.assert_array_equal(got_hi, hi)
+    np.testing.assert_allclose(_density.edge_weights(got_start, got_hi, balls.centers, core), weight,
+                               rtol=1e-14)
 
 
 def test_centres_queried_in_slices_match_one_query(monkeypatch):
     balls = GranularBallClustering(min_capacity=3).fit(random_data("duplicates", 900, 3, seed=11)).balls_
     whole = nearest_centres(balls, 6)
     monkeypatch.setattr(balls_module, "QUERY_ROWS", 7)
-    for got, expected in zip(nearest_centres(balls, 6), whole):
-        np.testing.assert_array_equal(got, expected)
-    assert whole[1].dtype == np.int32
+    np.testing.assert_array_equal(nearest_centres(balls, 6), whole)
+    assert whole.dtype == np.int32
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
@@ -515,13 +534,11 @@ def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkey
     monkeypatch.setattr(balls_module, "BLOCK_SIZE", block_size)
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=9)).balls_
     k = min(k, balls.n_balls - 1)
-    dist, idx = nearest_centres(balls, k, workers=3)
-    all_dist, nbrs = ref.nearest_centres(balls.centers, k)
-    m = balls.n_balls
-    np.testing.assert_array_equal(idx[:, 0], np.arange(m))
+    idx = nearest_centres(balls, k, workers=3)
+    _, nbrs = ref.nearest_centres(balls.centers, k)
+    np.testing.assert_array_equal(idx[:, 0], np.arange(balls.n_balls))
     np.testing.assert_array_equal(idx[:, 1:], np.array(nbrs))
-    np.testing.assert_allclose(dist[:, 1:], np.take_along_axis(all_dist, idx[:, 1:], 1), rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(nearest_centres(balls, k, workers=1)[1], idx)
+    np.testing.assert_array_equal(nearest_centres(balls, k, workers=1), idx)
 
 
 @pytest.mark.parametrize("kind,n,d", [("normal", 500, 3), ("duplicates", 300, 2), ("uniform", 9, 1),
