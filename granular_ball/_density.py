@@ -152,6 +152,19 @@ def _before(weight, s, t):
 
 
 @njit(cache=True)
+def _lo_of(start, t):
+    """The lo ball of edge t: the group s with start[s] <= t < start[s + 1]."""
+    lo, hi = 0, start.shape[0] - 2
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if start[mid] <= t:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit(cache=True)
 def spanning_forest(start, edge_hi, weight):
     """The minimum spanning forest of the graph of ``graph_edges`` under the order (weight,
     lo, hi), by Borůvka's rounds: each component takes its first outgoing edge in that order
@@ -161,7 +174,6 @@ def spanning_forest(start, edge_hi, weight):
     m = start.shape[0] - 1
     parent = np.arange(m)
     best = np.empty(m, dtype=np.int64)
-    best_lo = np.empty(m, dtype=np.int64)
     chosen = np.empty(max(m - 1, 0), dtype=np.int64)
     n_chosen = 0
     while True:
@@ -174,16 +186,14 @@ def spanning_forest(start, edge_hi, weight):
                     continue
                 if best[a] < 0 or _before(weight, t, best[a]):
                     best[a] = t
-                    best_lo[a] = lo
                 if best[b] < 0 or _before(weight, t, best[b]):
                     best[b] = t
-                    best_lo[b] = lo
         added = 0
         for c in range(m):
             t = best[c]
             if t < 0:
                 continue
-            a = find(parent, best_lo[c])
+            a = find(parent, _lo_of(start, t))
             b = find(parent, np.int64(edge_hi[t]))
             if a != b:        # the edge both its components took is added once
                 union(parent, a, b)
@@ -275,7 +285,13 @@ def excess_of_mass(left, right, height, mass, core, min_cluster_size, floor):
     for e in range(left.shape[0]):
         has_parent[left[e]] = True
         has_parent[right[e]] = True
-    cap = 2 * m + 1
+    cap = 2
+    for e in range(left.shape[0]):      # every cluster is born at a root or a split: at most
+        if mass[left[e]] >= min_cluster_size and mass[right[e]] >= min_cluster_size:
+            cap += 2                    # this many, far fewer than the nodes
+    for t in range(n_nodes):
+        if not has_parent[t]:
+            cap += 1
     birth = np.zeros(cap)
     stab = np.zeros(cap)
     c_parent = np.full(cap, -1, dtype=np.int64)

@@ -337,6 +337,12 @@ def row_id_dtype(n):
     return np.int32 if n < 2**31 else np.int64
 
 
+def node_id_dtype(n):
+    """The dtype of the split tree's links (``tree_left``, ``tree_right``, ``tree_ball``) over
+    ``n`` rows, whose tree has fewer than 2 n nodes: int32 where those ids fit, else int64."""
+    return row_id_dtype(2 * n)
+
+
 def _leaves_last(n, tree):
     """The tree over ``n`` rows renumbered: its inner nodes in their order, then its leaves in
     ball order (so parents still come before children, and the ball centres are a view of the
@@ -344,13 +350,13 @@ def _leaves_last(n, tree):
     the old and the new tree exist together one array at a time. Returns GranularBalls'
     offsets, radii, left, right, center, bound and tree_ball."""
     lo, left = tree[0], tree[1]
-    leaves = np.flatnonzero(left < 0)
-    leaves = leaves[np.argsort(lo[leaves], kind="stable")]
-    old_id = np.concatenate([np.flatnonzero(left >= 0), leaves])
+    by_lo = np.argsort(lo, kind="stable")
+    leaves = np.flatnonzero(left < 0)[by_lo]
+    old_id = np.concatenate([np.flatnonzero(left >= 0), leaves]).astype(left.dtype)
     new_id = np.empty_like(old_id)
-    new_id[old_id] = np.arange(old_id.shape[0])
-    offsets = np.append(lo[leaves], n)
-    radii = tree[4][leaves]
+    new_id[old_id] = np.arange(old_id.shape[0], dtype=old_id.dtype)
+    offsets = np.append(lo[by_lo], n)
+    radii = tree[4][by_lo]
     del lo, left
     tree[0] = tree[4] = None
 
@@ -362,7 +368,7 @@ def _leaves_last(n, tree):
     inner = left >= 0
     left[inner], right[inner] = new_id[left[inner]], new_id[right[inner]]
     first_leaf = old_id.shape[0] - leaves.shape[0]
-    tree_ball = np.arange(old_id.shape[0], dtype=np.int64) - first_leaf
+    tree_ball = np.arange(-first_leaf, old_id.shape[0] - first_leaf, dtype=left.dtype)
     tree_ball[:first_leaf] = -1
     return offsets, radii, left, right, renumbered(3), renumbered(5), tree_ball
 
@@ -378,8 +384,9 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
     nodes are numbered in the level's order, so the tree does not depend on how many.
     ``points`` (n, d), ``order`` (n,) and ``weights`` (n,) or None (every row weighs 1; a
     ball's capacity is its total weight) are permuted in place. Returns the tree over its T nodes
-    (parents before children): ``lo``, ``left``, ``right`` (-1 at a leaf), ``center`` (T, d),
-    ``radius`` (mean distance) and ``bound`` (largest distance).
+    (parents before children): ``lo`` (each leaf's first row, leaves in node order), ``left``,
+    ``right`` (-1 at a leaf), ``center`` (T, d), ``radius`` (each leaf's mean distance, leaves
+    in node order) and ``bound`` (largest distance).
     """
     workers = thread_count() if workers is None else int(workers)
     n = points.shape[0]
@@ -396,29 +403,31 @@ def split_tree(points, order, min_capacity, capacity_mode, split_test, split_ite
         accepted, mid, stats, fars, children = _split_level(
             points, w, order, side, level, min(workers, width),
             (min_capacity, capacity_mode, split_test, split_iterations))
-        left = np.full(width, -1, np.int64)
-        right = np.full(width, -1, np.int64)
+        left = np.full(width, -1, node_id_dtype(n))
+        right = np.full(width, -1, node_id_dtype(n))
         k = int(accepted.sum())
         left[accepted] = n_nodes + 2 * np.arange(k)
         right[accepted] = left[accepted] + 1
         center, bound = _stored_spheres(level["center"], level["bound"], points.dtype)
-        blocks.append({"lo": level["lo"], "left": left, "right": right, "center": center,
-                       "radius": level["radius"], "bound": bound})
+        leaf = ~accepted                    # a row range and a radius only where a ball ends
+        blocks.append({"lo": level["lo"][leaf], "left": left, "right": right, "center": center,
+                       "radius": level["radius"][leaf], "bound": bound})
         if k == 0:
             break
         n_nodes += 2 * k
         split = np.flatnonzero(accepted)
-        del accepted
+        lo, hi = level["lo"], level["hi"]
+        del accepted, level, center, bound      # the level's spheres, kept by now as stored
         center = children[split].reshape(2 * k, -1)   # the next level's centres
         del children
-        level = {"lo": _pairs(level["lo"], mid, split), "hi": _pairs(mid, level["hi"], split),
+        level = {"lo": _pairs(lo, mid, split), "hi": _pairs(mid, hi, split),
                  "center": center, "radius": _pairs(stats[:, 0], stats[:, 2], split),
                  "bound": _pairs(stats[:, 1], stats[:, 3], split),
                  "far": _pairs(fars[:, 0], fars[:, 1], split),
                  "weight": _pairs(stats[:, 4], stats[:, 5], split)}
     # Key by key, each level's part dropped as it is copied: the tree exists once, plus one key,
     # once the levels' temporaries are handed back (``_memory``).
-    del level, center
+    del level, center, bound
     release_free_memory()
     return tuple(np.concatenate([blk.pop(key) for blk in blocks]) for key in _TREE_KEYS)
 
@@ -571,15 +580,20 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     release_free_memory()
     weight = _density.edge_weights(start, edge_hi, centers, core)
     forest, part = _density.spanning_forest(start, edge_hi, weight)
-    ea, eb, height = _density.edge_lo(start, forest), edge_hi[forest].astype(np.int64), weight[forest]
     scale = max(float(weight.max()), float(balls.radii.max()))
+    height = weight[forest]
+    del weight                           # the graph handed back as the forest is taken from it
+    release_free_memory()
+    eb = edge_hi[forest].astype(np.int64)
+    ea = _density.edge_lo(start, forest)
     n_parts = m - forest.shape[0]
-    del start, edge_hi, weight, forest
+    del start, edge_hi, forest
     release_free_memory()
     if n_parts > 1:                # the graph's parts joined before the hierarchy is built
         ja, jb, jw = joining_edges(centers, core, part)
         ea, eb, height = np.concatenate([ea, ja]), np.concatenate([eb, jb]), np.concatenate([height, jw])
         scale = max(scale, float(jw.max()))
+        release_free_memory()            # the joins' search
     del part
     by_weight = np.lexsort((eb, ea, height))      # Kruskal's order: (weight, lo, hi)
     ea, eb, height = ea[by_weight], eb[by_weight], height[by_weight]
@@ -591,7 +605,10 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
                                          scale * 1e-12)
     else:
         labels = cut_hierarchy(left, right, height, mass, m, int(n_clusters), int(min_cluster_size))
+    del left, right, height, mass, core
+    release_free_memory()
     labels = _density.attach_noise(labels, ea, eb)
+    del ea, eb
     if n_clusters is not None:
         labels = _nearest_cluster(balls.centers, labels, int(n_clusters))
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)

@@ -152,6 +152,24 @@ def test_refine_seeds_matches_reference(n, d, seed):
         assert got1.tobytes() == expected[0].tobytes() and got2.tobytes() == expected[1].tobytes()
 
 
+def test_tree_links_take_int32_where_they_fit(monkeypatch):
+    """The split tree's links (tree_left, tree_right, tree_ball) are int32 while its fewer than
+    2 n node ids fit, int64 from there; either way the same tree."""
+    X = random_data("blobs", 3000, 4, seed=0)
+    balls = GranularBallClustering().fit(X).balls_
+    assert balls.tree_left.dtype == balls.tree_right.dtype == balls.tree_ball.dtype == np.int32
+    assert balls_module.node_id_dtype(2**30 - 1) == np.int32
+    assert balls_module.node_id_dtype(2**30) == np.int64
+    monkeypatch.setattr(balls_module, "node_id_dtype", lambda n: np.int64)
+    wide = GranularBallClustering().fit(X)
+    monkeypatch.undo()
+    assert wide.balls_.tree_left.dtype == np.int64
+    for key in ("tree_left", "tree_right", "tree_ball"):
+        np.testing.assert_array_equal(getattr(wide.balls_, key), getattr(balls, key))
+    np.testing.assert_array_equal(wide.labels_, GranularBallClustering().fit(X).labels_)
+    np.testing.assert_array_equal(wide.predict(X[::7]), GranularBallClustering().fit(X).predict(X[::7]))
+
+
 def test_row_ids_take_int32_where_they_fit():
     """GranularBalls.order holds int32 row ids below 2**31 rows (the fit's memory), int64 from
     there; a subset's ids (``rows``) by its largest id."""
