@@ -21,15 +21,17 @@ from ._disjoint_set import find, root, union
 
 
 @njit(cache=True)
-def _others(nbr_idx, i, k, out):
-    """Columns of row i's first k entries other than i itself (``nbr_idx`` has k + 1 columns,
-    nearest first, as a nearest-neighbour query of the centres against themselves returns)."""
-    taken = 0
-    for r in range(nbr_idx.shape[1]):
-        if nbr_idx[i, r] != i and taken < k:
-            out[taken] = r
-            taken += 1
-    return out
+def others(found, first, out):
+    """Row r of ``out`` (k columns): the first k entries of ``found``'s row r (k + 1 columns,
+    nearest first, a query of centres first .. against all of them) other than ball first + r
+    itself, which a coinciding centre may precede or push out of the k + 1."""
+    k = out.shape[1]
+    for r in range(found.shape[0]):
+        taken = 0
+        for c in range(found.shape[1]):
+            if found[r, c] != first + r and taken < k:
+                out[r, taken] = found[r, c]
+                taken += 1
 
 
 @njit(cache=True)
@@ -62,22 +64,20 @@ def center_distance(centers, i, j):
 
 @njit(cache=True)
 def core_distances(nbr_idx, centers, sizes, radii, min_samples):
-    """Core distance of each ball, from its k nearest other balls (``nbr_idx``, M x (k + 1),
-    see ``_others``; distances by ``center_distance``): u_i when |i| >= ``min_samples``, else
-    the distance at which the masses of i and its nearest balls reach ``min_samples`` (the
-    k-th distance when they never do), at least u_i."""
+    """Core distance of each ball, from its k nearest other balls (``nbr_idx``, M x k, nearest
+    first; distances by ``center_distance``): u_i when |i| >= ``min_samples``, else the
+    distance at which the masses of i and its nearest balls reach ``min_samples`` (the k-th
+    distance when they never do), at least u_i."""
     m = nbr_idx.shape[0]
-    k = nbr_idx.shape[1] - 1
-    cols = np.empty(k, dtype=np.int64)
+    k = nbr_idx.shape[1]
     core = np.empty(m)
     for i in range(m):
         core[i] = radii[i]
         if sizes[i] >= min_samples:
             continue
-        _others(nbr_idx, i, k, cols)
         mass = sizes[i]
-        reach = cols[k - 1]
-        for r in cols:
+        reach = k - 1
+        for r in range(k):
             mass += sizes[nbr_idx[i, r]]
             if mass >= min_samples:
                 reach = r
@@ -87,9 +87,9 @@ def core_distances(nbr_idx, centers, sizes, radii, min_samples):
 
 
 @njit(cache=True)
-def _lists(nbr_idx, j, k, i, cols):
-    """Whether i is among j's k nearest other balls (``_others``, into the buffer ``cols``)."""
-    for r in _others(nbr_idx, j, k, cols):
+def _lists(nbr_idx, j, i):
+    """Whether i is among j's k nearest other balls."""
+    for r in range(nbr_idx.shape[1]):
         if nbr_idx[j, r] == i:
             return True
     return False
@@ -97,30 +97,27 @@ def _lists(nbr_idx, j, k, i, cols):
 
 @njit(cache=True)
 def graph_edges(nbr_idx):
-    """The balls' graph: each pair {i, j} with j among i's k nearest other balls (see
-    ``_others``) once, grouped by lo = min(i, j) and ordered by hi = max(i, j) within a group.
+    """The balls' graph: each pair {i, j} with j among i's k nearest other balls (``nbr_idx``,
+    M x k) once, grouped by lo = min(i, j) and ordered by hi = max(i, j) within a group.
     Returns ``start`` (M + 1) and ``hi``: lo's edges are ``start[lo]:start[lo + 1]``; ``hi`` has
     ``nbr_idx``'s dtype. The arrays are sized to the pairs (not M k) before they are filled, and
     the weights come after (``edge_weights``), once the lists are gone: the lists and the edges
     are the merge's peak of memory."""
-    m = nbr_idx.shape[0]
-    k = nbr_idx.shape[1] - 1
-    cols = np.empty(k, dtype=np.int64)
-    cols_j = np.empty(k, dtype=np.int64)
+    m, k = nbr_idx.shape
     start = np.zeros(m + 1, dtype=np.int64)
     for i in range(m):
-        for r in _others(nbr_idx, i, k, cols):
+        for r in range(k):
             j = np.int64(nbr_idx[i, r])
-            if j > i or not _lists(nbr_idx, j, k, i, cols_j):
+            if j > i or not _lists(nbr_idx, j, i):
                 start[min(i, j) + 1] += 1
     for lo in range(m):
         start[lo + 1] += start[lo]
     fill = start[:-1].copy()
     hi = np.empty(start[m], dtype=nbr_idx.dtype)
     for i in range(m):
-        for r in _others(nbr_idx, i, k, cols):
+        for r in range(k):
             j = np.int64(nbr_idx[i, r])
-            if j < i and _lists(nbr_idx, j, k, i, cols_j):
+            if j < i and _lists(nbr_idx, j, i):
                 continue
             lo = min(i, j)
             p = fill[lo]

@@ -520,11 +520,9 @@ QUERY_ROWS = 8192  # balls per cKDTree query
 
 
 def nearest_centres(balls, k, workers=None, eps=0.0):
-    """Ids (M x (k + 1)) of every ball itself and its k nearest other ball centres, nearest
-    first (``_density._others`` finds the ball itself where a coinciding centre comes before
-    it); int32 below 2**31 balls. Their distances are not kept: the density merge measures the
-    pairs it uses (``_density.center_distance``), so that no M x (k + 1) float64 array exists
-    beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps) times as far
+    """Ids (M x k) of every ball's k nearest other ball centres, nearest first; int32 below
+    2**31 balls. Their distances are not kept: the density merge measures the pairs it uses
+    (``_density.center_distance``), so that no M x k float64 array exists beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps) times as far
     as the exact r-th (cKDTree's ``eps``; the block search skips what is farther than its k-th
     over 1 + eps). The block search puts the ball first and breaks ties to the smaller id;
     cKDTree's order among ties is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's
@@ -535,29 +533,32 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     subtrees of the split tree, so balls without one (``BallSummaries``) take cKDTree always."""
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
-    idx = np.empty((m, k + 1), dtype=np.int32 if m < 2**31 else np.int64)
+    ids = np.int32 if m < 2**31 else np.int64
     if centers.shape[1] < BLOCK_SEARCH_FEATURES or not isinstance(balls, GranularBalls):
         # Imported here, not at the top: scipy.spatial is a large part of the import time.
         from scipy.spatial import cKDTree
 
+        idx = np.empty((m, k), dtype=ids)
         tree = cKDTree(centers, leafsize=64)
         for start in range(0, m, QUERY_ROWS):
             stop = min(start + QUERY_ROWS, m)
-            idx[start:stop] = tree.query(centers[start:stop], k + 1, eps=eps, workers=workers)[1]
+            found = tree.query(centers[start:stop], k + 1, eps=eps, workers=workers)[1]
+            _density.others(found, start, idx[start:stop])
         return idx
     first, stop = _tree.subtree_ball_range(balls.tree_left, balls.tree_right, balls.tree_ball)
     nodes = _knn.blocks(balls.tree_left, balls.tree_right, first, stop, BLOCK_SIZE)
     dist = np.full((m, k + 1), np.inf)
     dist[:, 0] = 0.0
-    idx[:, 1:] = -1
-    idx[:, 0] = np.arange(m)
+    found = np.full((m, k + 1), -1, dtype=ids)
+    found[:, 0] = np.arange(m)
     centers = np.ascontiguousarray(centers, dtype=np.float64)
     args = (centers, np.einsum("ij,ij->i", centers, centers), first[nodes], stop[nodes],
             np.ascontiguousarray(balls.tree_center[nodes], dtype=np.float64), balls.tree_center_bound[nodes],
             1.0 / (1.0 + eps))
     with threadpool_limits(1, user_api="blas"):  # the parts are threads already: no BLAS threads inside
-        run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, idx))
-    return idx
+        run_parts(workers, lambda w: _knn.nearest_centres(*args, w, workers, dist, found))
+    del dist, args
+    return np.ascontiguousarray(found[:, 1:])
 
 
 def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEIGHBORS,

@@ -185,15 +185,15 @@ def density_merge(centers, radii, sizes, min_samples, min_cluster_size, k, liste
     """The density merge (granular_ball/_density.py) from its definitions: core distances, the
     mutual-reachability graph of each ball's k nearest centres, Kruskal's forest, HDBSCAN's
     condensed tree and excess-of-mass selection with ball masses, noise joined along the forest.
-    ``listed`` (M, k + 1), if given, lists each ball's neighbours in place of the exact ones (an
-    approximate search): its first k entries other than the ball itself."""
+    ``listed`` (M, k), if given, lists each ball's k neighbours in place of the exact ones (an
+    approximate search)."""
     m = centers.shape[0]
     k = min(k, m - 1)
     if k == 0:
         return np.zeros(m, dtype=int)
     dist, nbrs = nearest_centres(centers, k)
     if listed is not None:
-        nbrs = [[int(j) for j in row if j != i][:k] for i, row in enumerate(listed)]
+        nbrs = [[int(j) for j in row] for row in listed]
     core = np.array(radii, dtype=np.float64)
     for i in range(m):
         if sizes[i] >= min_samples:

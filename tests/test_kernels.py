@@ -295,7 +295,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
                               rng.normal(size=(5, d)) - 30, rng.normal(size=(7, d)) + np.eye(d)[0] * 15])
     core = rng.uniform(0, 0.5, size=len(centers))
     _, idx = ref.nearest_centres(centers, k)
-    listed = np.array([[i] + nbrs for i, nbrs in enumerate(idx)], dtype=np.int32)
+    listed = np.array(idx, dtype=np.int32)
     start, hi = _density.graph_edges(listed)
     weight = _density.edge_weights(start, hi, centers, core)
     lo = np.repeat(np.arange(len(centers)), np.diff(start))
@@ -484,19 +484,16 @@ def test_approximate_neighbours_are_within_their_factor(kind, n, d, eta, blocks,
     all_dist, _ = ref.nearest_centres(balls.centers, k)
     exact = np.sort(all_dist + np.diag(np.full(balls.n_balls, np.inf)), axis=1)[:, :k]
     for i in range(balls.n_balls):
-        others = [r for r in range(k + 1) if idx[i, r] != i][:k]
-        assert len(set(idx[i, others].tolist())) == k
-        assert np.all(all_dist[i, idx[i, others]] <= (1 + eps) * exact[i] + 1e-12)
+        assert i not in idx[i] and len(set(idx[i].tolist())) == k
+        assert np.all(all_dist[i, idx[i]] <= (1 + eps) * exact[i] + 1e-12)
 
 
 def _graph_edges_reference(idx, centers, core):
-    """The balls' graph from its definition: j among i's first k listed balls other than i, each
+    """The balls' graph from its definition: j among i's k listed balls, each
     pair once as (lo, hi), weighing max(|c_lo - c_hi|, core_lo, core_hi), in (lo, hi) order."""
-    k = idx.shape[1] - 1
     weight = {}
     for i in range(idx.shape[0]):
-        for r in [r for r in range(k + 1) if idx[i, r] != i][:k]:
-            j = int(idx[i, r])
+        for j in idx[i].tolist():
             pair = (min(i, j), max(i, j))
             weight[pair] = max(np.linalg.norm(centers[i] - centers[j]), core[i], core[j])
     pairs = sorted(weight)
@@ -554,8 +551,7 @@ def test_block_search_matches_brute_force(kind, n, d, eta, block_size, k, monkey
     k = min(k, balls.n_balls - 1)
     idx = nearest_centres(balls, k, workers=3)
     _, nbrs = ref.nearest_centres(balls.centers, k)
-    np.testing.assert_array_equal(idx[:, 0], np.arange(balls.n_balls))
-    np.testing.assert_array_equal(idx[:, 1:], np.array(nbrs))
+    np.testing.assert_array_equal(idx, np.array(nbrs))
     np.testing.assert_array_equal(nearest_centres(balls, k, workers=1), idx)
 
 
@@ -795,3 +791,12 @@ def test_argsort_kernel_is_numpys_stable_argsort(n):
                  rng.integers(0, np.iinfo(np.uint64).max, n + 3, dtype=np.uint64, endpoint=True),
                  np.full(n + 3, np.iinfo(np.uint64).max, dtype=np.uint64)):
         np.testing.assert_array_equal(_tree._argsort(keys, n), np.argsort(keys[:n], kind="stable"))
+
+
+def test_a_query_of_the_centres_drops_each_ball_itself():
+    """_density.others: the first k entries other than the queried ball, wherever a coinciding
+    centre puts it (first, later, or pushed out of the k + 1 found)."""
+    found = np.array([[5, 1, 2], [0, 6, 3], [8, 9, 4]], dtype=np.int32)   # balls 5, 6, 7
+    out = np.empty((3, 2), dtype=np.int32)
+    _density.others(found, 5, out)
+    np.testing.assert_array_equal(out, [[1, 2], [0, 3], [8, 9]])
