@@ -35,10 +35,17 @@ def others(found, first, out):
 
 
 @njit(cache=True)
-def center_distance(centers, i, j):
-    """|c_i - c_j| in float64, the squares summed in four interleaved partial sums, the order
-    in which scipy's cKDTree sums them: a graph's weights are the distances its search ranked."""
+def center_distance(centers, i, j, lanes):
+    """|c_i - c_j| in float64, the squares summed in the order of the search that listed the
+    pair, so that a graph's weights are the distances it ranked: ``lanes`` = 4, four interleaved
+    partial sums (scipy's cKDTree), else one sum in feature order (the block search, ``_knn``)."""
     d = centers.shape[1]
+    if lanes != 4:
+        s = 0.0
+        for k in range(d):
+            a = np.float64(centers[i, k]) - np.float64(centers[j, k])
+            s += a * a
+        return np.sqrt(s)
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -63,9 +70,9 @@ def center_distance(centers, i, j):
 
 
 @njit(cache=True)
-def core_distances(nbr_idx, centers, sizes, radii, min_samples):
+def core_distances(nbr_idx, centers, sizes, radii, min_samples, lanes):
     """Core distance of each ball, from its k nearest other balls (``nbr_idx``, M x k, nearest
-    first; distances by ``center_distance``): u_i when |i| >= ``min_samples``, else the
+    first; distances by ``center_distance`` with ``lanes``): u_i when |i| >= ``min_samples``, else the
     distance at which the masses of i and its nearest balls reach ``min_samples`` (the k-th
     distance when they never do), at least u_i."""
     m = nbr_idx.shape[0]
@@ -82,7 +89,7 @@ def core_distances(nbr_idx, centers, sizes, radii, min_samples):
             if mass >= min_samples:
                 reach = r
                 break
-        core[i] = max(core[i], center_distance(centers, i, nbr_idx[i, reach]))
+        core[i] = max(core[i], center_distance(centers, i, nbr_idx[i, reach], lanes))
     return core
 
 
@@ -130,14 +137,14 @@ def graph_edges(nbr_idx):
 
 
 @njit(cache=True)
-def edge_weights(start, edge_hi, centers, core):
+def edge_weights(start, edge_hi, centers, core, lanes):
     """Each edge's mutual-reachability weight max(|c_lo - c_hi|, core_lo, core_hi)
-    (``center_distance``), for the graph of ``graph_edges``."""
+    (``center_distance`` with ``lanes``), for the graph of ``graph_edges``."""
     weight = np.empty(edge_hi.shape[0])
     for lo in range(start.shape[0] - 1):
         for p in range(start[lo], start[lo + 1]):
             hi = np.int64(edge_hi[p])
-            weight[p] = max(center_distance(centers, lo, hi), max(core[lo], core[hi]))
+            weight[p] = max(center_distance(centers, lo, hi, lanes), max(core[lo], core[hi]))
     return weight
 
 

@@ -519,13 +519,24 @@ BLOCK_SIZE = 512
 QUERY_ROWS = 8192  # balls per cKDTree query
 
 
+def searched_by_blocks(balls):
+    """Whether ``nearest_centres`` takes the block search for these balls (else cKDTree)."""
+    return balls.centers.shape[1] >= BLOCK_SEARCH_FEATURES and isinstance(balls, GranularBalls)
+
+
+def distance_lanes(balls):
+    """``_density.center_distance``'s summation for the pairs ``nearest_centres`` lists."""
+    return 1 if searched_by_blocks(balls) else 4
+
+
 def nearest_centres(balls, k, workers=None, eps=0.0):
     """Ids (M x k) of every ball's k nearest other ball centres, nearest first; int32 below
     2**31 balls. Their distances are not kept: the density merge measures the pairs it uses
-    (``_density.center_distance``), so that no M x k float64 array exists beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps) times as far
-    as the exact r-th (cKDTree's ``eps``; the block search skips what is farther than its k-th
-    over 1 + eps). The block search puts the ball first and breaks ties to the smaller id;
-    cKDTree's order among ties is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's
+    (``_density.center_distance``, in ``distance_lanes``' order), so that no M x k float64
+    array exists beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps)
+    times as far as the exact r-th (cKDTree's ``eps``; the block search skips what is farther
+    than its k-th over 1 + eps). The block search breaks ties to the smaller id; cKDTree's order among ties
+    is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's
     cKDTree answers (leaves of 64 centres, faster here than its default 16), ``QUERY_ROWS``
     balls at a time, so that its int64 ids and float64 distances never exist for all balls at
     once; from there on the block search of ``_knn``: a k-d tree prunes well in a few
@@ -534,7 +545,7 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
     ids = np.int32 if m < 2**31 else np.int64
-    if centers.shape[1] < BLOCK_SEARCH_FEATURES or not isinstance(balls, GranularBalls):
+    if not searched_by_blocks(balls):
         # Imported here, not at the top: scipy.spatial is a large part of the import time.
         from scipy.spatial import cKDTree
 
@@ -575,11 +586,12 @@ def merge_by_density(balls, min_samples, min_cluster_size, n_neighbors=GRAPH_NEI
     centers = balls.centers
     idx = nearest_centres(balls, k, eps=graph_eps)
     release_free_memory()                # the search's tree and its blocks' answers
-    core = _density.core_distances(idx, centers, balls.masses, balls.radii, int(min_samples))
+    lanes = distance_lanes(balls)
+    core = _density.core_distances(idx, centers, balls.masses, balls.radii, int(min_samples), lanes)
     start, edge_hi = _density.graph_edges(idx)
     del idx                              # the lists, and then the weights: the peak of memory
     release_free_memory()
-    weight = _density.edge_weights(start, edge_hi, centers, core)
+    weight = _density.edge_weights(start, edge_hi, centers, core, lanes)
     forest, part = _density.spanning_forest(start, edge_hi, weight)
     scale = max(float(weight.max()), float(balls.radii.max()))
     height = weight[forest]

@@ -297,7 +297,7 @@ def test_the_graphs_parts_are_joined_by_their_nearest_pairs(k, seed, d, by_axis,
     _, idx = ref.nearest_centres(centers, k)
     listed = np.array(idx, dtype=np.int32)
     start, hi = _density.graph_edges(listed)
-    weight = _density.edge_weights(start, hi, centers, core)
+    weight = _density.edge_weights(start, hi, centers, core, 4)
     lo = np.repeat(np.arange(len(centers)), np.diff(start))
     part = _density.spanning_forest(start, hi, weight)[1]
     ja, jb, jw = balls_module.joining_edges(centers, core, part)
@@ -453,19 +453,30 @@ def test_a_connected_graph_needs_no_joining_edge():
 
 @pytest.mark.parametrize("d", [1, 3, 4, 5, 8, 13])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_center_distance_is_the_one_cktree_ranks_by(d, dtype):
-    """_density.center_distance bit for bit as scipy's cKDTree measures the pairs it returns
-    (so that a graph's weights are the distances of its search), and within rounding of
-    np.linalg.norm; float32 centres measured in float64."""
+def test_center_distance_is_the_one_each_search_ranks_by(d, dtype):
+    """_density.center_distance bit for bit as each search measures the pairs it lists (so that
+    a graph's weights are the distances it ranked): 4 lanes as scipy's cKDTree returns them, 1
+    lane as the block search's ``_knn._sq_dist``; within rounding of np.linalg.norm either way;
+    float32 centres measured in float64."""
     from scipy.spatial import cKDTree
+
+    from granular_ball import _knn
 
     rng = np.random.default_rng(d)
     centers = (rng.normal(size=(3000, d)) * 10.0 ** rng.integers(-3, 4)).astype(dtype)
     dist, idx = cKDTree(centers).query(centers, 6, eps=0.5)
-    got = np.array([[_density.center_distance(centers, i, j) for j in row] for i, row in enumerate(idx)])
-    assert got.tobytes() == dist.tobytes()
-    exact = np.linalg.norm(centers.astype(np.float64)[:, None] - centers.astype(np.float64)[idx], axis=2)
-    np.testing.assert_allclose(got, exact, rtol=1e-14)
+    c64 = centers.astype(np.float64)
+    exact = np.linalg.norm(c64[:, None] - c64[idx], axis=2)
+    for lanes in (4, 1):
+        got = np.array([[_density.center_distance(centers, i, j, lanes) for j in row]
+                        for i, row in enumerate(idx)])
+        if lanes == 4:
+            assert got.tobytes() == dist.tobytes()
+        else:
+            blocks = np.array([[np.sqrt(_knn._sq_dist(c64, i, c64, j)) for j in row]
+                               for i, row in enumerate(idx)])
+            assert got.tobytes() == blocks.tobytes()
+        np.testing.assert_allclose(got, exact, rtol=1e-14)
 
 
 @pytest.mark.parametrize("kind,n,d,eta", [("blobs", 4000, 8, 3), ("duplicates", 900, 3, 2),
@@ -507,12 +518,13 @@ def test_graph_edges_match_their_definition(kind, n, d, eta, k):
     balls = GranularBallClustering(min_capacity=eta).fit(random_data(kind, n, d, seed=10)).balls_
     k = min(k, balls.n_balls - 1)
     idx = nearest_centres(balls, k)
-    core = _density.core_distances(idx, balls.centers, balls.sizes, balls.radii, eta)
+    lanes = balls_module.distance_lanes(balls)
+    core = _density.core_distances(idx, balls.centers, balls.sizes, balls.radii, eta, lanes)
     start, hi, weight = _graph_edges_reference(idx, balls.centers, core)
     got_start, got_hi = _density.graph_edges(idx)
     np.testing.assert_array_equal(got_start, start)
     np.testing.assert_array_equal(got_hi, hi)
-    np.testing.assert_allclose(_density.edge_weights(got_start, got_hi, balls.centers, core), weight,
+    np.testing.assert_allclose(_density.edge_weights(got_start, got_hi, balls.centers, core, lanes), weight,
                                rtol=1e-14)
 
 
