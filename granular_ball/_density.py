@@ -89,7 +89,7 @@ def core_distances(nbr_idx, centers, sizes, radii, min_samples, lanes):
             if mass >= min_samples:
                 reach = r
                 break
-        core[i] = max(core[i], center_distance(centers, i, nbr_idx[i, reach], lanes))
+        core[i] = max(core[i], center_distance(centers, i, np.int64(nbr_idx[i, reach]), lanes))
     return core
 
 

@@ -89,7 +89,7 @@ def overlap_walk(part, workers, tree, depth):
             dc = _dist(q, t_center, t)
             if left[t] < 0:
                 if dc - (u + b_radius[t_ball[t]]) < 0.0:
-                    union(parent, i, t_ball[t])
+                    union(parent, i, np.int64(t_ball[t]))   # one signature for any link dtype
                     if r >= 0:
                         union(parent, i, r)
                 continue
@@ -177,7 +177,7 @@ def unite(forests, used, left, right, t_ball, m):
         if not used[t]:
             continue
         if left[t] < 0:
-            union(parent, m + t, t_ball[t])
+            union(parent, m + t, np.int64(t_ball[t]))
         else:
             union(parent, m + t, m + left[t])
             union(parent, m + t, m + right[t])

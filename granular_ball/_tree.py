@@ -400,11 +400,11 @@ def knn_in_cluster(q, target, tree, best_d, best_i, stack, keys):
         if (target >= 0 and lab >= 0 and lab != target) or key > best_d[k - 1]:
             continue
         if left[t] < 0:
-            b = t_ball[t]
+            b = np.int64(t_ball[t])         # int64 whatever the links' dtype: one signature
             scan_ball(q, tree, b, best_d, best_i)
             continue
-        a = left[t]
-        c = right[t]
+        a = np.int64(left[t])
+        c = np.int64(right[t])
         gap_a = _dist(q, t_center, a) - t_bound[a]
         gap_c = _dist(q, t_center, c) - t_bound[c]
         if gap_a > gap_c:         # the sphere q is deeper in (or nearer to) is opened first
