@@ -72,9 +72,9 @@ def center_distance(centers, i, j, lanes):
 @njit(cache=True)
 def core_distances(nbr_idx, centers, sizes, radii, min_samples, lanes):
     """Core distance of each ball, from its k nearest other balls (``nbr_idx``, M x k, nearest
-    first; distances by ``center_distance`` with ``lanes``): u_i when |i| >= ``min_samples``, else the
-    distance at which the masses of i and its nearest balls reach ``min_samples`` (the k-th
-    distance when they never do), at least u_i."""
+    first; distances by ``center_distance`` with ``lanes``): u_i when |i| >= ``min_samples``,
+    else the distance at which the masses of i and its nearest balls reach ``min_samples`` (the
+    k-th distance when they never do), at least u_i."""
     m = nbr_idx.shape[0]
     k = nbr_idx.shape[1]
     core = np.empty(m)
@@ -220,13 +220,10 @@ def spanning_forest(start, edge_hi, weight):
 
 @njit(cache=True)
 def edge_lo(start, edges):
-    """The lo ball of each of ``edges`` (ids into ``graph_edges``' arrays, ascending)."""
+    """The lo ball of each of ``edges`` (ids into ``graph_edges``' arrays, ``_lo_of``)."""
     lo = np.empty(edges.shape[0], dtype=np.int64)
-    g = 0
     for e in range(edges.shape[0]):
-        while start[g + 1] <= edges[e]:
-            g += 1
-        lo[e] = g
+        lo[e] = _lo_of(start, edges[e])
     return lo
 
 

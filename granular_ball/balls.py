@@ -535,13 +535,13 @@ def nearest_centres(balls, k, workers=None, eps=0.0):
     (``_density.center_distance``, in ``distance_lanes``' order), so that no M x k float64
     array exists beside the lists. With ``eps`` > 0 the r-th listed centre is at most (1 + eps)
     times as far as the exact r-th (cKDTree's ``eps``; the block search skips what is farther
-    than its k-th over 1 + eps). The block search breaks ties to the smaller id; cKDTree's order among ties
-    is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's
-    cKDTree answers (leaves of 64 centres, faster here than its default 16), ``QUERY_ROWS``
-    balls at a time, so that its int64 ids and float64 distances never exist for all balls at
-    once; from there on the block search of ``_knn``: a k-d tree prunes well in a few
-    dimensions and poorly in many, where the blocks' matrix products win. The blocks are
-    subtrees of the split tree, so balls without one (``BallSummaries``) take cKDTree always."""
+    than its k-th over 1 + eps). The block search breaks ties to the smaller id; cKDTree's order
+    among ties is its own. Below ``BLOCK_SEARCH_FEATURES`` dimensions scipy's cKDTree answers
+    (leaves of 64 centres, faster here than its default 16), ``QUERY_ROWS`` balls at a time,
+    so that its int64 ids and float64 distances never exist for all balls at once; from there
+    on the block search of ``_knn``: a k-d tree prunes well in a few dimensions and poorly in
+    many, where the blocks' matrix products win. The blocks are subtrees of the split tree, so
+    balls without one (``BallSummaries``) take cKDTree always."""
     workers = thread_count() if workers is None else int(workers)
     centers, m = balls.centers, balls.n_balls
     ids = np.int32 if m < 2**31 else np.int64
