@@ -105,6 +105,8 @@ HERE = Path(__file__).resolve().parent
 CONTROL_ENV = "GridMaze-Small-v0"
 CONTROL = {"simple_env": CONTROL_ENV, "complex_env": CONTROL_ENV, "eval_every": 500}
 CONTROL_LARGE = {"simple_env": "GridMaze-Large-v0", "complex_env": "GridMaze-Large-v0"}
+CONTROL_DOORKEY = {"simple_env": "GBRL-DoorKey-5x5-R1-v0", "complex_env": "GBRL-DoorKey-5x5-R1-v0",
+                   "eval_every": 2048}
 PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budgets scaled to 2 CPU cores
     "gridmaze-td3": ({"scenario": "gridmaze", "algo": "td3"}, (20_000, 20_000)),
     "pointmaze-td3": ({"scenario": "pointmaze", "algo": "td3"}, (30_000, 30_000)),
@@ -135,9 +137,13 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # still raise success (benchmarks/actor_saturation.py), where GridMaze-Small is solved at once
     "control-large-td3": ({**CONTROL_LARGE, "algo": "td3"}, (10_000, 20_000)),
     "control-large-ddpg": ({**CONTROL_LARGE, "algo": "ddpg"}, (10_000, 20_000)),
+    # doorkey-r1-ppo's simple scenario in both stages: PPO's greedy policy there goes from no
+    # success to nearly always between about 12k and 20k steps, so 16 rollouts stop it midway
+    "control-doorkey-r1-ppo": ({**CONTROL_DOORKEY, "algo": "ppo"}, (16_384, 20_480)),
+    "keep-doorkey-r1-ppo": ({**CONTROL_DOORKEY, "algo": "ppo"}, (40_960, 20_480)),
 }
 CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo", "control-large-td3",
-            "control-large-ddpg")
+            "control-large-ddpg", "control-doorkey-r1-ppo", "keep-doorkey-r1-ppo")
 
 
 def is_control(tag):
