@@ -9,8 +9,9 @@ Stage 1  act (uniform at first, then pi + N(0, 0.1)), fill D and D*, update the 
 Stage 2  clear D, act in the complex scenario behind ``HiddenReward``. Transitions get their
          labels from the balls: r_hat(s, a) and Q_hat(s', pi'(s')) (Eq. 15-16); the critic
          learns y = r_hat + gamma (1 - done) Q_hat (Eq. 3), the actor by Eq. 4. Every
-         ``rebuild_every`` steps: label the new D* samples with r_hat, retrain the VAE on D*,
-         rebuild the balls with the critic's current values. The episode's end (terminated)
+         ``rebuild_every`` steps: retrain the VAE on D* and rebuild the balls over fresh codes
+         of stage 1's samples with their stored values (``refresh_values``: over all of D*,
+         the new samples labelled with r_hat, with the critic's current values). The episode's end (terminated)
          still comes from the environment: it is part of the dynamics, not of the reward.
 
 Choices the paper leaves open (Config): ``value_timing`` "update" labels each batch when it is
