@@ -115,10 +115,10 @@ def sensitivity_table(suite):
 CHUNKS = 10
 
 
-def _chunked(X, order):
-    """The default GB fed the rows in ``CHUNKS`` chunks of ``order`` by ``partial_fit``; the
-    labels of every row by the final model's predict."""
-    gbc = GranularBallClustering()
+def _chunked(X, order, **params):
+    """GB (the defaults, or ``params``) fed the rows in ``CHUNKS`` chunks of ``order`` by
+    ``partial_fit``; the labels of every row by the final model's predict."""
+    gbc = GranularBallClustering(**params)
     for part in np.array_split(order, CHUNKS):
         gbc.partial_fit(X[part])
     return gbc.predict(X)
@@ -129,13 +129,16 @@ STREAMS = 5   # shuffled streams per set, and 90% subsamples for the fit's own s
 
 def partial_fit_table(*suites):
     """ARI against the truth of one fit and of partial_fit over 10 chunks (shuffled streams, and
-    the rows in the data set's own order, which some sets sort by class), with the control: how
-    far one fit moves when 10% of the rows are left out."""
+    the rows in the data set's own order, which some sets sort by class), with the default
+    buffer and with ``buffer_size=1`` (each chunk split as it comes), and the control: how far
+    one fit moves when 10% of the rows are left out."""
     lines = [f"**partial_fit over {CHUNKS} chunks against one fit: ARI against the true labels**",
              "", "| data | rows | fit | fit of 90% of the rows - fit (mean, min) | "
-             f"chunks, {STREAMS} shuffled streams - fit (mean, min) | chunks, in file order - fit |",
-             "|---|---:|---:|---:|---:|---:|"]
+             f"chunks, {STREAMS} shuffled streams - fit (mean, min) | chunks, in file order - fit | "
+             "buffer_size=1: shuffled - fit (mean, min) | buffer_size=1: in file order - fit |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     met = {"shuffled": 0, "in file order": 0}
+    met_each = {"shuffled": 0, "in file order": 0}
     unstable_misses, n_sets = 0, 0
     for data, X, y in [row for suite in suites for row in suite]:
         fit = adjusted_rand_score(y, GranularBallClustering().fit_predict(X))
@@ -144,17 +147,26 @@ def partial_fit_table(*suites):
         shuffled = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)))) - fit
                     for s in range(STREAMS)]
         in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)))) - fit
+        each = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)),
+                                                buffer_size=1)) - fit for s in range(STREAMS)]
+        each_in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)), buffer_size=1)) - fit
         misses = [np.mean(shuffled) < -0.02, in_order < -0.02]
         met["shuffled"] += not misses[0]
         met["in file order"] += not misses[1]
+        met_each["shuffled"] += not np.mean(each) < -0.02
+        met_each["in file order"] += not each_in_order < -0.02
         unstable_misses += any(misses) and min(sub) < -0.02
         n_sets += 1
         lines.append(f"| {data} | {len(X)} | {fit:.2f} | {np.mean(sub):+.2f}, {min(sub):+.2f} | "
-                     f"{np.mean(shuffled):+.2f}, {min(shuffled):+.2f} | {in_order:+.2f} |")
-    lines += ["", f"Within 0.02 of one fit (or above it): {met['shuffled']} of {n_sets} sets on "
-              f"the shuffled streams' mean, {met['in file order']} of {n_sets} in file order. Of the "
-              f"sets that miss in either, {unstable_misses} are sets where one fit itself loses more "
-              "than 0.02 when 10% of the rows are left out."]
+                     f"{np.mean(shuffled):+.2f}, {min(shuffled):+.2f} | {in_order:+.2f} | "
+                     f"{np.mean(each):+.2f}, {min(each):+.2f} | {each_in_order:+.2f} |")
+    lines += ["", f"Within 0.02 of one fit (or above it), at the default buffer_size "
+              f"({GranularBallClustering().buffer_size} rows): {met['shuffled']} of {n_sets} sets "
+              f"on the shuffled streams' mean, {met['in file order']} of {n_sets} in file order "
+              f"(buffer_size=1: {met_each['shuffled']} and {met_each['in file order']}). Of the "
+              f"sets that miss in either at the default, {unstable_misses} are sets where one fit "
+              "itself loses more than 0.02 when 10% of the rows are left out. A set of at most "
+              "buffer_size rows is held whole until its last chunk: its stream is one fit."]
     return "\n".join(lines)
 
 

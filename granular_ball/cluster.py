@@ -27,6 +27,19 @@ MAX_TOTAL_WEIGHT = 2.0**53   # sums of weights up to this stay exact for integer
 SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
 
 
+def _appended(rows, weight, new_rows, new_weight):
+    """Rows and weights (None: all 1) with ``new_rows`` and ``new_weight`` after them; the rows in
+    the wider of the two dtypes."""
+    if rows.shape[0] == 0:
+        return new_rows, new_weight
+    out = np.concatenate([rows, new_rows])
+    if weight is None and new_weight is None:
+        return out, None
+    ones = np.ones
+    return out, np.concatenate([ones(rows.shape[0]) if weight is None else weight,
+                                ones(new_rows.shape[0]) if new_weight is None else new_weight])
+
+
 def default_min_cluster_size(n_samples, min_capacity):
     """``min_cluster_size=None``'s value for n rows (see GranularBallClustering)."""
     small = min(3 * min_capacity, int(np.ceil(2.0 * np.sqrt(n_samples))))
@@ -101,6 +114,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         ratio is at most (1 + predict_eps) times the smallest, which is faster in more than a
         few dimensions (the labels that move are measured in benchmarks/clustering_speed.py).
         Rows of weight 0 in ``fit`` are labelled the same way.
+    buffer_size : int, default=1024
+        ``partial_fit`` holds the rows of its chunks, up to this many, before it splits them into
+        balls with the balls before: a chunk of a few rows splits into balls that are the
+        chunk rather than the data, and a stream of small chunks loses clusters that one fit
+        finds (benchmarks/RESULTS.md, "partial_fit"). Memory: the balls and at most
+        ``buffer_size`` rows beside a chunk. 1 splits every chunk as it comes. ``fit`` ignores it.
 
     Attributes
     ----------
@@ -145,12 +164,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         "graph_eps": [Interval(Real, 0, None, closed="left")],
         "n_clusters": [Interval(Integral, 1, None, closed="left"), None],
         "predict_eps": [Interval(Real, 0, None, closed="left")],
+        "buffer_size": [Interval(Integral, 1, None, closed="left")],
     }
 
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
                  graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
-                 predict_eps=0.0):
+                 predict_eps=0.0, buffer_size=1024):
         self.min_capacity = min_capacity
         self.capacity_mode = capacity_mode
         self.split_test = split_test
@@ -161,6 +181,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self.graph_eps = graph_eps
         self.n_clusters = n_clusters
         self.predict_eps = predict_eps
+        self.buffer_size = buffer_size
 
     def fit(self, X, y=None, sample_weight=None):
         """Split ``X`` into granular balls and merge them into clusters.
@@ -194,18 +215,22 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         self._merge(balls, total)
         self.balls_ = balls
         self.labels_ = self._row_labels(balls, X, rows)
+        self._stream = None             # a stream of partial_fit starts again from these balls
         return self
 
     def partial_fit(self, X, y=None, sample_weight=None):
-        """Add a chunk of rows: split it into balls together with the balls before (of the
-        chunks before, or of ``fit``), each of which takes part as one row at its centre weighing
-        its mass, and merge the new balls by density.
+        """Add a chunk of rows. The rows are held until ``buffer_size`` of them (of positive
+        weight) have come; they are then split into balls together with the balls before (of
+        the rows before, or of ``fit``), each of which takes part as one row at its centre
+        weighing its mass (``balls.split_with_summaries``), and only the balls are kept. Every
+        call merges by density the balls kept and those of the rows held (split the same way),
+        so that ``labels_`` and ``predict`` count every row seen.
 
-        Only the balls are kept (centre, radius and mass of each, ``balls.BallSummaries``), so
-        memory grows with the balls, not the rows; ``kneighbors`` needs the rows and is not
-        available after it. A new ball's radius counts the spread of the old balls it took in
-        (``balls.split_with_summaries``). The first call is ``fit`` on the chunk and fixes
-        ``scale_exponent_``; a later chunk beyond that range is refused.
+        Only balls and at most ``buffer_size`` rows are kept (centre, radius and mass of each
+        ball, ``balls.BallSummaries``), so memory grows with the balls, not the rows seen;
+        ``kneighbors`` needs the rows and is not available after it. A new ball's radius counts
+        the spread of the old balls it took in. The first call fixes ``scale_exponent_``; a
+        later chunk beyond that range is refused.
 
         Parameters
         ----------
@@ -232,19 +257,43 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X = scaled(X, self.scale_exponent_, what="this chunk")
         weight, rows, total = self._weights(X, sample_weight)
         kept = X if rows is None else X[rows]
-        if first:
-            chunk = split_into_balls(kept, self.min_capacity, self.capacity_mode, self.split_test,
-                                     self.split_iterations, weight)
-            summaries, chunk_ball = BallSummaries.joined([chunk]), chunk.row_balls()
-        else:
-            total += float(self.balls_.masses.sum())
-            summaries, chunk_ball = split_with_summaries(
-                self.balls_, kept, self.min_capacity, self.capacity_mode, self.split_test,
-                self.split_iterations, weight)
-        self._merge(summaries, total)
-        self.balls_ = summaries
-        self.labels_ = self._labels_of_kept(summaries.ball_labels[chunk_ball], X, rows)
+        stream = self._stream_state(first)
+        held, held_weight = _appended(stream["rows"], stream["weight"], kept, weight)
+        summaries = stream["balls"]
+        total += stream["total"]
+        balls, held_ball = self._split_held(summaries, held, held_weight)
+        if held.shape[0] >= self.buffer_size:     # the rows held become balls
+            summaries, held = balls, held[:0]
+            held_weight = None if held_weight is None else held_weight[:0]
+        self._stream = {"balls": summaries, "rows": held, "weight": held_weight, "total": total}
+        self._merge(balls, total)
+        self.balls_ = balls
+        chunk_ball = held_ball[held_ball.shape[0] - kept.shape[0]:]
+        self.labels_ = self._labels_of_kept(balls.ball_labels[chunk_ball], X, rows)
         return self
+
+    def _stream_state(self, first):
+        """partial_fit's state: the balls kept (None before any), the rows held and their
+        weights (None: all 1), and the total weight of the rows seen; after ``fit``, its balls."""
+        stream = getattr(self, "_stream", None)
+        if stream is not None and not first:
+            return stream
+        d = self.n_features_in_
+        empty = np.empty((0, d))
+        if first:
+            return {"balls": None, "rows": empty, "weight": None, "total": 0.0}
+        return {"balls": BallSummaries.joined([self.balls_]), "rows": empty, "weight": None,
+                "total": float(self.balls_.masses.sum())}
+
+    def _split_held(self, summaries, held, held_weight):
+        """The balls of the rows held together with the balls kept (``summaries``, None: no
+        balls yet, a plain split), as ``BallSummaries``, and the ball of each row held."""
+        if summaries is None:
+            balls = split_into_balls(held, self.min_capacity, self.capacity_mode,
+                                     self.split_test, self.split_iterations, held_weight)
+            return BallSummaries.joined([balls]), balls.row_balls()
+        return split_with_summaries(summaries, held, self.min_capacity, self.capacity_mode,
+                                    self.split_test, self.split_iterations, held_weight)
 
     def _weights(self, X, sample_weight):
         """``fit``'s sample_weight validated: the weights of the rows of positive weight (None:
@@ -311,6 +360,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     def __setstate__(self, state):
         if "balls_" in state:
             state.setdefault("scale_exponent_", 0)   # fitted before rows were ever rescaled
+        state.setdefault("buffer_size", 1)           # pickled when every chunk was split at once
         super().__setstate__(state)
 
     def _query(self, X):

@@ -64,9 +64,10 @@ class DaskGranularBallClustering(GranularBallClustering):
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
                  graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
-                 predict_eps=0.0, max_balls=1_000_000):
+                 predict_eps=0.0, buffer_size=1024, max_balls=1_000_000):
         super().__init__(min_capacity, capacity_mode, split_test, split_iterations, merge,
-                         min_cluster_size, graph_neighbors, graph_eps, n_clusters, predict_eps)
+                         min_cluster_size, graph_neighbors, graph_eps, n_clusters, predict_eps,
+                         buffer_size)
         self.max_balls = max_balls
 
     def fit(self, X, y=None, sample_weight=None):

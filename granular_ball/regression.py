@@ -81,7 +81,7 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
         "n_neighbors": [Interval(Integral, 1, None, closed="left")],
         "scope": [StrOptions(set(SCOPES))],
         **{name: rule for name, rule in GranularBallClustering._parameter_constraints.items()
-           if name not in ("n_clusters", "predict_eps")},
+           if name not in ("n_clusters", "predict_eps", "buffer_size")},
     }
 
     def __init__(self, n_neighbors=5, scope="ball", min_capacity=10, capacity_mode="reject",

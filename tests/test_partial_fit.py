@@ -156,3 +156,58 @@ def test_partial_fit_refuses_what_it_cannot_do():
         stream.partial_fit(X * 1e160)
     with pytest.raises(ValueError, match="n_clusters=100000 is more than"):
         GranularBallClustering(n_clusters=100_000).partial_fit(X)
+
+
+def test_rows_held_below_the_buffer_are_one_fit():
+    """Chunks that together hold fewer than buffer_size rows are split as one set of rows: the
+    balls and labels of one fit of their concatenation (weights and float32 included)."""
+    X = random_data("blobs", 900, 3, seed=39)
+    w = np.random.default_rng(40).integers(0, 3, len(X)).astype(float)
+    for rows, weights in ((X, None), (X, w), (X.astype(np.float32), None)):
+        fit = GranularBallClustering(graph_eps=0.0).fit(rows, sample_weight=weights)
+        stream = GranularBallClustering(graph_eps=0.0)
+        for part in np.array_split(np.arange(len(X)), 7):
+            stream.partial_fit(rows[part], sample_weight=None if weights is None else weights[part])
+        np.testing.assert_array_equal(stream.balls_.centers, fit.balls_.centers)
+        np.testing.assert_array_equal(stream.balls_.masses, fit.balls_.masses)
+        np.testing.assert_array_equal(stream.labels_, fit.labels_[part])
+        np.testing.assert_array_equal(stream.predict(rows), fit.predict(rows))
+
+
+def test_a_full_buffer_becomes_balls_and_buffer_size_one_splits_each_chunk():
+    """Once buffer_size rows are held they are split with the balls before and dropped; with
+    buffer_size=1 each chunk is split at once, by split_with_summaries' definition."""
+    X = random_data("blobs", 1200, 3, seed=41)
+    parts = np.array_split(np.arange(len(X)), 4)
+    stream = GranularBallClustering(buffer_size=500)
+    for i, part in enumerate(parts):
+        stream.partial_fit(X[part])
+        held = stream._stream["rows"].shape[0]
+        assert held == (0 if i in (1, 3) else 300)     # 300, 600 -> balls, 300, 600 -> balls
+        assert stream.balls_.masses.sum() == 300 * (i + 1)
+    first_two = GranularBallClustering().fit(X[np.concatenate(parts[:2])]).balls_
+    expected, _ = split_with_summaries(BallSummaries.joined([first_two]),
+                                       X[np.concatenate(parts[2:])], 10, "freeze", "dm", 3)
+    np.testing.assert_array_equal(stream.balls_.centers, expected.centers)
+    np.testing.assert_array_equal(stream.balls_.radii, expected.radii)
+    each = GranularBallClustering(buffer_size=1)
+    balls = None
+    for part in parts:
+        each.partial_fit(X[part])
+        balls = (BallSummaries.joined([split_into_balls(X[part], 10, "freeze", "dm", 3)]) if balls is None
+                 else split_with_summaries(balls, X[part], 10, "freeze", "dm", 3)[0])
+        assert each._stream["rows"].shape[0] == 0
+    np.testing.assert_array_equal(each.balls_.centers, balls.centers)
+    np.testing.assert_array_equal(each.balls_.masses, balls.masses)
+
+
+def test_a_stream_of_small_chunks_clusters_as_one_fit():
+    """Chunks of 15 rows: the buffer splits them as rows, not one small chunk at a time."""
+    X, y = make_moons(3000, noise=0.06, random_state=1)
+    fit = GranularBallClustering().fit(X)
+    stream = GranularBallClustering()
+    for part in np.array_split(np.random.default_rng(2).permutation(len(X)), 200):
+        stream.partial_fit(X[part])
+        assert stream._stream["rows"].shape[0] < stream.buffer_size
+    assert adjusted_rand_score(stream.predict(X), fit.labels_) > 0.98
+    assert stream.balls_.masses.sum() == len(X)
