@@ -4,7 +4,7 @@ the eps from a grid that scores best against the true labels (oracle-tuned: it s
 no other row does), and HDBSCAN with its defaults, on the quality suite (benchmarks/datasets.py);
 then how GB's mean ARI moves with its two size parameters, GB given the true number of
 clusters (``n_clusters``) against the clusterers that take one, and ``partial_fit`` over 10
-chunks against one fit.
+chunks and in chunks of 15 rows against one fit.
 
     python benchmarks/quality.py             # tables into benchmarks/RESULTS.md, and printed
     python benchmarks/quality.py --no-write  # printed only
@@ -115,11 +115,11 @@ def sensitivity_table(suite):
 CHUNKS = 10
 
 
-def _chunked(X, order, **params):
-    """GB (the defaults, or ``params``) fed the rows in ``CHUNKS`` chunks of ``order`` by
+def _chunked(X, order, chunks=CHUNKS, **params):
+    """GB (the defaults, or ``params``) fed the rows in ``chunks`` chunks of ``order`` by
     ``partial_fit``; the labels of every row by the final model's predict."""
     gbc = GranularBallClustering(**params)
-    for part in np.array_split(order, CHUNKS):
+    for part in np.array_split(order, chunks):
         gbc.partial_fit(X[part])
     return gbc.predict(X)
 
@@ -170,6 +170,26 @@ def partial_fit_table(*suites):
     return "\n".join(lines)
 
 
+SMALL_CHUNK = 15    # rows per chunk of small_chunks_table
+
+
+def small_chunks_table(*suites):
+    """ARI against the truth of one fit and of partial_fit in chunks of ``SMALL_CHUNK`` rows (one
+    shuffled stream), with the default buffer and with ``buffer_size=1``."""
+    lines = [f"**partial_fit in chunks of {SMALL_CHUNK} rows against one fit: ARI against the true "
+             "labels (one shuffled stream)**", "",
+             "| data | rows | chunks | fit | default buffer - fit | buffer_size=1 - fit |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for data, X, y in [row for suite in suites for row in suite]:
+        fit = adjusted_rand_score(y, GranularBallClustering().fit_predict(X))
+        order = np.random.default_rng(0).permutation(len(X))
+        chunks = int(np.ceil(len(X) / SMALL_CHUNK))
+        held, each = (adjusted_rand_score(y, _chunked(X, order, chunks, **params)) - fit
+                      for params in ({}, {"buffer_size": 1}))
+        lines.append(f"| {data} | {len(X)} | {chunks} | {fit:.2f} | {held:+.2f} | {each:+.2f} |")
+    return "\n".join(lines)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
@@ -178,7 +198,8 @@ def main():
     suite = quality_suite()
     held_out = held_out_suite()
     text = "\n\n".join(score_tables(suite) + [sensitivity_table(suite), held_out_table(held_out),
-                                                given_k_table(suite), partial_fit_table(suite, held_out)])
+                                                given_k_table(suite), partial_fit_table(suite, held_out),
+                                                small_chunks_table(suite, held_out)])
     print(text)
     if not args.no_write:
         replace_section("quality", "Clustering quality: `python benchmarks/quality.py`", text)
