@@ -116,6 +116,10 @@ PAIRS = {  # name: (Config settings, default steps of stage 1 and stage 2); budg
     # ends and goals behind walls; DoorKey's stage 1 learns from the paper's shaped R1
     "gridmaze-detour-td3": ({"scenario": "gridmaze-detour", "algo": "td3"}, (20_000, 20_000)),
     "doorkey-r1-ppo": ({"scenario": "doorkey-r1", "algo": "ppo"}, (100_000, 100_000)),
+    # 5x5 -> 6x6 with R1: a complex room one cell wider, where more of what it shows lies in D*
+    # than in 8x8; stage 1 until 5x5 is solved (PPO solves it by about 20k steps)
+    "doorkey6-r1-ppo": ({"simple_env": "GBRL-DoorKey-5x5-R1-v0", "complex_env": "GBRL-DoorKey-6x6-R1-v0",
+                         "algo": "ppo", "eval_every": 4096}, (40_960, 40_960)),
     # PPO, whose reward-free stage 2 kept and improved its control (stage2_halt): 20 rollouts
     # of 1024 steps in Detour, 40 in Large (PPO solves GridMaze-Small in about 4)
     "gridmaze-detour-ppo": ({"scenario": "gridmaze-detour", "algo": "ppo"}, (20_480, 40_960)),

@@ -6,6 +6,7 @@
 ``doorkey``   MiniGrid-DoorKey-5x5-v0 -> MiniGrid-DoorKey-8x8-v0 (minigrid, PPO only).
 ``doorkey-r1`` the same with the paper's shaped reward R1 (App. D.1, ``ShapedR1``), whose
               stage 1 learns values; stage 2 still sees no reward, the with-reward baseline R1.
+              GBRL-DoorKey-6x6-R1-v0 is the 6x6 room with R1, a complex scenario nearer 5x5.
 ``gridmaze-detour`` GridMaze-Detour-v0 -> GridMaze-Large-v0: a simple layout that holds the
               large one's dead ends and goals behind walls (GridMaze-Small holds neither).
 ``detour-start``, ``large-start`` GridMaze-Detour-v0 -> GridMaze-Detour-S-v0 and
@@ -34,6 +35,7 @@ SCENARIOS = {
     "large-start": ("GridMaze-Large-v0", "GridMaze-Large-S-v0"),
 }
 R1_TASKS = {"GBRL-DoorKey-5x5-R1-v0": "MiniGrid-DoorKey-5x5-v0",
+            "GBRL-DoorKey-6x6-R1-v0": "MiniGrid-DoorKey-6x6-v0",
             "GBRL-DoorKey-8x8-R1-v0": "MiniGrid-DoorKey-8x8-v0"}
 WALL_PENALTY, CLOSER_BONUS = 0.1, 0.1
 _PLUGINS = {"PointMaze": "gymnasium_robotics", "MiniGrid": "minigrid"}
