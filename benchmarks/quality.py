@@ -127,6 +127,11 @@ def _chunked(X, order, chunks=CHUNKS, **params):
 STREAMS = 5   # shuffled streams per set, and 90% subsamples for the fit's own sensitivity
 
 
+def _below(difference):
+    """Whether an ARI difference, as the table prints it (2 decimals), is more than 0.02 below."""
+    return round(float(difference), 2) < -0.02
+
+
 def partial_fit_table(*suites):
     """ARI against the truth of one fit and of partial_fit over 10 chunks (shuffled streams, and
     the rows in the data set's own order, which some sets sort by class), with the default
@@ -150,12 +155,12 @@ def partial_fit_table(*suites):
         each = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)),
                                                 buffer_size=1)) - fit for s in range(STREAMS)]
         each_in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)), buffer_size=1)) - fit
-        misses = [np.mean(shuffled) < -0.02, in_order < -0.02]
+        misses = [_below(np.mean(shuffled)), _below(in_order)]
         met["shuffled"] += not misses[0]
         met["in file order"] += not misses[1]
-        met_each["shuffled"] += not np.mean(each) < -0.02
-        met_each["in file order"] += not each_in_order < -0.02
-        unstable_misses += any(misses) and min(sub) < -0.02
+        met_each["shuffled"] += not _below(np.mean(each))
+        met_each["in file order"] += not _below(each_in_order)
+        unstable_misses += any(misses) and _below(min(sub))
         n_sets += 1
         lines.append(f"| {data} | {len(X)} | {fit:.2f} | {np.mean(sub):+.2f}, {min(sub):+.2f} | "
                      f"{np.mean(shuffled):+.2f}, {min(shuffled):+.2f} | {in_order:+.2f} | "

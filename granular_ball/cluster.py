@@ -119,7 +119,10 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         balls with the balls before: a chunk of a few rows splits into balls that are the
         chunk rather than the data, and a stream of small chunks loses clusters that one fit
         finds (benchmarks/RESULTS.md, "partial_fit"). Memory: the balls and at most
-        ``buffer_size`` rows beside a chunk. 1 splits every chunk as it comes. ``fit`` ignores it.
+        ``buffer_size`` rows beside a chunk (while rows are held, the balls kept and those of
+        the held rows). Each call splits the rows held with the balls kept and merges all the
+        balls, so its cost grows with the balls. 1 splits every chunk as it comes. ``fit``
+        ignores it.
 
     Attributes
     ----------
@@ -263,10 +266,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         total += stream["total"]
         balls, held_ball = self._split_held(summaries, held, held_weight)
         if held.shape[0] >= self.buffer_size:     # the rows held become balls
-            summaries, held = balls, held[:0]
-            held_weight = None if held_weight is None else held_weight[:0]
+            summaries, held, held_weight = balls, np.empty((0, held.shape[1]), held.dtype), None
+        else:                                     # held, so not the caller's arrays
+            held = held.copy() if held is kept else held
+            held_weight = held_weight.copy() if held_weight is weight and weight is not None else held_weight
+        self._merge(balls, total)                 # the stream takes the chunk once this passes
         self._stream = {"balls": summaries, "rows": held, "weight": held_weight, "total": total}
-        self._merge(balls, total)
         self.balls_ = balls
         chunk_ball = held_ball[held_ball.shape[0] - kept.shape[0]:]
         self.labels_ = self._labels_of_kept(balls.ball_labels[chunk_ball], X, rows)

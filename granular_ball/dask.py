@@ -64,7 +64,7 @@ class DaskGranularBallClustering(GranularBallClustering):
     def __init__(self, min_capacity=10, capacity_mode="freeze", split_test="dm",
                  split_iterations=3, merge="density", min_cluster_size=None,
                  graph_neighbors=GRAPH_NEIGHBORS, graph_eps=GRAPH_EPS, n_clusters=None,
-                 predict_eps=0.0, buffer_size=1024, max_balls=1_000_000):
+                 predict_eps=0.0, max_balls=1_000_000, buffer_size=1024):
         super().__init__(min_capacity, capacity_mode, split_test, split_iterations, merge,
                          min_cluster_size, graph_neighbors, graph_eps, n_clusters, predict_eps,
                          buffer_size)
@@ -114,6 +114,7 @@ class DaskGranularBallClustering(GranularBallClustering):
         self._merge(balls, float(sum(total for _, total in parts)))
         self.balls_ = balls
         self.labels_ = self.predict(X)
+        self._stream = None             # a stream of partial_fit starts again from these balls
         return self
 
     def predict(self, X):

@@ -123,3 +123,10 @@ def test_importing_granular_ball_does_not_import_dask():
     code = "import sys, granular_ball; print('dask' in sys.modules or 'distributed' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_fit_starts_a_stream_of_partial_fit_again(client):
+    model = DaskGranularBallClustering().partial_fit(X[:200])
+    model.fit(da.from_array(X, chunks=(3000, 3)))
+    model.partial_fit(X[:10])
+    assert model.balls_.masses.sum() == len(X) + 10

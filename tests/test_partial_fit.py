@@ -211,3 +211,41 @@ def test_a_stream_of_small_chunks_clusters_as_one_fit():
         assert stream._stream["rows"].shape[0] < stream.buffer_size
     assert adjusted_rand_score(stream.predict(X), fit.labels_) > 0.98
     assert stream.balls_.masses.sum() == len(X)
+
+
+def test_the_rows_held_are_not_the_callers_arrays():
+    """A caller that refills one array per chunk: the rows and weights held are copies."""
+    X = random_data("blobs", 600, 3, seed=42)
+    w = np.random.default_rng(43).uniform(0.5, 2.0, len(X))
+    fit = GranularBallClustering(graph_eps=0.0).fit(X, sample_weight=w)
+    rows, weights = np.empty((100, 3)), np.empty(100)
+    stream = GranularBallClustering(graph_eps=0.0)
+    for start in range(0, len(X), 100):
+        rows[:], weights[:] = X[start:start + 100], w[start:start + 100]
+        stream.partial_fit(rows, sample_weight=weights)
+    rows[:], weights[:] = 0.0, 1.0
+    np.testing.assert_array_equal(stream._stream["rows"], X)
+    np.testing.assert_array_equal(stream.balls_.centers, fit.balls_.centers)
+    assert stream._stream["total"] == pytest.approx(w.sum(), rel=1e-12)
+
+
+def test_a_refused_chunk_leaves_the_stream_as_it_was():
+    X = random_data("blobs", 400, 3, seed=44)
+    stream = GranularBallClustering(buffer_size=150).partial_fit(X[:100])
+    stream.set_params(n_clusters=10**6)
+    with pytest.raises(ValueError, match="is more than the"):
+        stream.partial_fit(X[100:300])
+    stream.set_params(n_clusters=None).partial_fit(X[300:310])
+    assert stream.balls_.masses.sum() == 110 and stream._stream["total"] == 110
+    big = GranularBallClustering().partial_fit(X[:10], sample_weight=np.full(10, 2.0**53 / 20))
+    with pytest.raises(ValueError, match="more than 2\\*\\*53"):
+        big.partial_fit(X[10:20], sample_weight=np.full(10, 2.0**53 / 10))
+    big.partial_fit(X[20:30])
+    assert big.balls_.masses.sum() == pytest.approx(2.0**53 / 2 + 10)
+
+
+def test_an_emptied_buffer_keeps_no_rows():
+    X = random_data("blobs", 1500, 3, seed=45)
+    stream = GranularBallClustering(buffer_size=100).partial_fit(X)
+    held = stream._stream["rows"]
+    assert held.shape == (0, 3) and held.base is None and stream._stream["weight"] is None
