@@ -132,6 +132,14 @@ def _below(difference):
     return round(float(difference), 2) < -0.02
 
 
+def _streams_against(fit, X, y, **params):
+    """ARI against the truth, less one fit's ``fit``, of ``_chunked`` (``params``) over the
+    ``STREAMS`` shuffled streams, and over the rows in file order."""
+    shuffled = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)),
+                                                **params)) - fit for s in range(STREAMS)]
+    return shuffled, adjusted_rand_score(y, _chunked(X, np.arange(len(X)), **params)) - fit
+
+
 def partial_fit_table(*suites):
     """ARI against the truth of one fit and of partial_fit over 10 chunks (shuffled streams, and
     the rows in the data set's own order, which some sets sort by class), with the default
@@ -149,12 +157,8 @@ def partial_fit_table(*suites):
         fit = adjusted_rand_score(y, GranularBallClustering().fit_predict(X))
         keep = [np.random.default_rng(s).random(len(X)) < 0.9 for s in range(STREAMS)]
         sub = [adjusted_rand_score(y[k], GranularBallClustering().fit_predict(X[k])) - fit for k in keep]
-        shuffled = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)))) - fit
-                    for s in range(STREAMS)]
-        in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)))) - fit
-        each = [adjusted_rand_score(y, _chunked(X, np.random.default_rng(s).permutation(len(X)),
-                                                buffer_size=1)) - fit for s in range(STREAMS)]
-        each_in_order = adjusted_rand_score(y, _chunked(X, np.arange(len(X)), buffer_size=1)) - fit
+        shuffled, in_order = _streams_against(fit, X, y)
+        each, each_in_order = _streams_against(fit, X, y, buffer_size=1)
         misses = [_below(np.mean(shuffled)), _below(in_order)]
         met["shuffled"] += not misses[0]
         met["in file order"] += not misses[1]

@@ -35,9 +35,8 @@ def _appended(rows, weight, new_rows, new_weight):
     out = np.concatenate([rows, new_rows])
     if weight is None and new_weight is None:
         return out, None
-    ones = np.ones
-    return out, np.concatenate([ones(rows.shape[0]) if weight is None else weight,
-                                ones(new_rows.shape[0]) if new_weight is None else new_weight])
+    return out, np.concatenate([np.ones(rows.shape[0]) if weight is None else weight,
+                                np.ones(new_rows.shape[0]) if new_weight is None else new_weight])
 
 
 def default_min_cluster_size(n_samples, min_capacity):
@@ -267,9 +266,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         balls, held_ball = self._split_held(summaries, held, held_weight)
         if held.shape[0] >= self.buffer_size:     # the rows held become balls
             summaries, held, held_weight = balls, np.empty((0, held.shape[1]), held.dtype), None
-        else:                                     # held, so not the caller's arrays
-            held = held.copy() if held is kept else held
-            held_weight = held_weight.copy() if held_weight is weight and weight is not None else held_weight
+        else:                                     # copies: the caller's arrays may be among them
+            held, held_weight = held.copy(), None if held_weight is None else held_weight.copy()
         self._merge(balls, total)                 # the stream takes the chunk once this passes
         self._stream = {"balls": summaries, "rows": held, "weight": held_weight, "total": total}
         self.balls_ = balls
