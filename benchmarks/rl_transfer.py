@@ -34,6 +34,8 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
                 stage2_bootstrap="critic" (the critic's target on itself, the balls give r_hat)
     gbrl-tc, gbrl-tcp      both of those; and with reward_penalty=1 (MOPO's pessimism), each with
                 its knn-, kmeans- and dbscan- ablations; the report checks their targets too
+    gbrl-tcp-cluster, gbrl-tcp-bog   gbrl-tcp with scope=cluster; with scope=ball_or_global
+                (a transition in no ball takes its k nearest anywhere, Eq. 2)
 
 The positive controls (``CONTROLS``) run both stages in one scenario, so that the balls label
 the scenario their samples came from: "control" stops stage 1 while the reward still improves
@@ -197,6 +199,11 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-tcp-cluster": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
                          "scope=cluster", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
                                            "reward_penalty": 1.0, "scope": "cluster"}),
+    # the same, with Eq. 2's rule for a transition in no ball (the k nearest anywhere) in place
+    # of Eq. 16's nearest ratio; inside its ball a query keeps the ball's rows
+    "gbrl-tcp-bog": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
+                     "scope=ball_or_global", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
+                                              "reward_penalty": 1.0, "scope": "ball_or_global"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -602,12 +609,13 @@ def report(results, figures, section="rl_transfer"):
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
 RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
 VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc", "gbrl-tcp",
-            "gbrl-tcp-cluster")
+            "gbrl-tcp-cluster", "gbrl-tcp-bog")
 # the stage 2s whose targets the report checks: (row, its ablations, the rows it is compared with)
 METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
            ("gbrl-tc", tuple(f"{a}-tc" for a in ABLATIONS), ("gbrl", "gbrl-transition", "gbrl-critic")),
            ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")),
-           ("gbrl-tcp-cluster", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
+           ("gbrl-tcp-cluster", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")),
+           ("gbrl-tcp-bog", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
 # the positive controls' headline: GBRL's variants beside it (row, column)
 CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
                     ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"),

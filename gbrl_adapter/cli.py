@@ -65,7 +65,7 @@ HELP = {
     "ball_merge": "the balls' merge rule: extent, paper (Eq. 14) or density",
     "ball_split_iterations": "2-means refinements of each split (0: the paper's one assignment)",
     "n_neighbors": "k of Eq. 15 (Table 6)",
-    "scope": "where neighbours are sought: ball (Eq. 16), cluster, or global (plain kNN)",
+    "scope": "where neighbours are sought: ball (Eq. 16), cluster, global (plain kNN), or ball_or_global (the ball for a query within it, else global: Eq. 2)",
     "rebuild_every": "stage 2: retrain the VAE and rebuild the balls every this many steps",
     "value_timing": "label a transition when it is used (update) or when collected (collect)",
     "stage2_anchor": "stage 2 (reward-free): weight of a trust region to the stage 1 policy, "

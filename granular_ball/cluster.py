@@ -24,7 +24,10 @@ from .balls import (
 )
 
 MAX_TOTAL_WEIGHT = 2.0**53   # sums of weights up to this stay exact for integers, and in range
-SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL}
+# kneighbors' scopes and the search each runs; "ball_or_global" searches the query's ball when
+# the query lies within the ball's extent (its farthest row) and all rows otherwise
+SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL,
+          "ball_or_global": _assign.SCOPE_BALL}
 
 
 def _appended(rows, weight, new_rows, new_weight):
@@ -412,10 +415,13 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         X : array-like of shape (n_queries, n_features)
         n_neighbors : int, default=5
             Number of neighbours k, at most the number of training rows (of positive weight).
-        scope : {"ball", "cluster", "global"}, default="ball"
+        scope : {"ball", "cluster", "global", "ball_or_global"}, default="ball"
             Where neighbours are sought: the query's ball (Eq. 16, the paper), that ball's
-            cluster, or all training rows. A scope holding fewer than k rows widens to the next
-            (ball -> cluster -> all), so every query gets k neighbours.
+            cluster, or all training rows. "ball_or_global" takes the query's ball only when
+            the query lies within it (no farther from the centre than the ball's farthest
+            row) and all rows otherwise: Eq. 2's rule for a query in no class, where Eq. 16
+            takes the ball of the smallest ratio however far it is. A scope holding fewer than k rows widens to the
+            next (ball -> cluster -> all), so every query gets k neighbours.
         return_distance : bool, default=True
 
         Returns
@@ -445,15 +451,31 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
     def _scoped_kneighbors(self, X, n_neighbors, scope):
         """kneighbors on rows already validated (``_query``), with arguments already checked;
         the distances in the balls' units."""
-        b = self.balls_
-        n_q = X.shape[0]
-        dist = np.empty((n_q, int(n_neighbors)))
-        idx = np.empty((n_q, int(n_neighbors)), dtype=np.int64)
         # The global scope needs no query's ball (Eq. 16): the search is skipped, not ignored.
-        query_ball = (np.zeros(n_q, dtype=np.int64) if scope == "global"
+        query_ball = (np.zeros(X.shape[0], dtype=np.int64) if scope == "global"
                       else self._predict_ball(X))
+        if scope != "ball_or_global":
+            return self._search_rows(X, query_ball, n_neighbors, SCOPES[scope])
+        b = self.balls_
+        extent = b.tree_bound[b.first_leaf:][query_ball]
+        outside = np.square(X - b.centers[query_ball]).sum(axis=1) > np.square(extent)
+        if not outside.any():
+            return self._search_rows(X, query_ball, n_neighbors, _assign.SCOPE_BALL)
+        dist = np.empty((X.shape[0], int(n_neighbors)))
+        idx = np.empty((X.shape[0], int(n_neighbors)), dtype=np.int64)
+        for rows, code in ((~outside, _assign.SCOPE_BALL), (outside, _assign.SCOPE_GLOBAL)):
+            if rows.any():
+                dist[rows], idx[rows] = self._search_rows(
+                    np.ascontiguousarray(X[rows]), query_ball[rows], n_neighbors, code)
+        return dist, idx
+
+    def _search_rows(self, X, query_ball, n_neighbors, code):
+        """The k nearest training rows of each row of ``X`` by one kernel scope ``code``."""
+        b = self.balls_
+        dist = np.empty((X.shape[0], int(n_neighbors)))
+        idx = np.empty((X.shape[0], int(n_neighbors)), dtype=np.int64)
         tree = b.row_tree()
-        run_rows(n_q, lambda start, stop: _assign.scoped_kneighbors(
-            X, start, stop, query_ball, dist, idx, SCOPES[scope], tree, b.ball_labels,
+        run_rows(X.shape[0], lambda start, stop: _assign.scoped_kneighbors(
+            X, start, stop, query_ball, dist, idx, code, tree, b.ball_labels,
             b.cluster_sizes, b.tree_depth), min_rows=1024)
         return dist, idx

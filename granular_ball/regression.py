@@ -49,9 +49,11 @@ class GranularBallRegressor(RegressorMixin, BaseEstimator):
     ----------
     n_neighbors : int, default=5
         k of Eq. 15; clipped to the number of training rows.
-    scope : {"ball", "cluster", "global"}, default="ball"
+    scope : {"ball", "cluster", "global", "ball_or_global"}, default="ball"
         Where neighbours are sought (see ``GranularBallClustering.kneighbors``): "ball" is the
-        paper's rule, "cluster" and "global" (plain kNN) its ablations.
+        paper's rule (Eq. 16), "cluster" and "global" (plain kNN) its ablations,
+        "ball_or_global" the ball only for a query within its extent (Eq. 2's rule for a query in
+        no class).
     min_capacity, capacity_mode, split_test, split_iterations, merge, min_cluster_size, \
     graph_neighbors, graph_eps
         As in ``GranularBallClustering``, but the defaults stay the ones GBRL's transfer

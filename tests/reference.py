@@ -100,17 +100,23 @@ def assign(Q, centers, radii):
     return best
 
 
-def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, scope):
+def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, scope,
+               centers=None, extents=None):
     """Brute-force k nearest rows in the query's ball / cluster / everywhere, the scope widening
-    (ball -> cluster -> all) when it holds fewer than k rows. Ties: smaller index first."""
+    (ball -> cluster -> all) when it holds fewer than k rows. Ties: smaller index first.
+    "ball_or_global" (needs the balls' ``centers`` and ``extents``, each ball's largest distance
+    of a row to its centre): "ball" for a query within its ball's extent, "global" otherwise."""
     X = np.asarray(X, np.float64)
     out_d, out_i = [], []
     for q, b, c in zip(np.asarray(Q, np.float64), query_ball, query_cluster):
         in_ball = np.flatnonzero(ball_of_row == b)
         in_cluster = np.flatnonzero(cluster_of_row == c)
-        if scope == "ball" and in_ball.size >= k:
+        row_scope = scope
+        if scope == "ball_or_global":
+            row_scope = "ball" if np.linalg.norm(q - centers[b]) <= extents[b] else "global"
+        if row_scope == "ball" and in_ball.size >= k:
             cand = in_ball
-        elif scope != "global" and in_cluster.size >= k:
+        elif row_scope != "global" and in_cluster.size >= k:
             cand = in_cluster
         else:
             cand = np.arange(X.shape[0])

@@ -704,7 +704,16 @@ def test_assignment_with_zero_radius_balls():
     np.testing.assert_array_equal(centers, [[0, 0], [10, 0], [0, 10], [10, 0]])
 
 
-@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+SCOPE_NAMES = ["ball", "cluster", "global", "ball_or_global"]
+
+
+def _extents(balls, X):
+    """Each ball's largest distance of one of its rows to its centre, from the rows."""
+    return np.array([np.linalg.norm(X[balls.members(b)] - balls.centers[b], axis=1).max()
+                     for b in range(balls.n_balls)])
+
+
+@pytest.mark.parametrize("scope", SCOPE_NAMES)
 @pytest.mark.parametrize("k", [1, 5, 17])
 @pytest.mark.parametrize("kind,n,d,eta", CASES[:6])
 def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
@@ -716,7 +725,8 @@ def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
     for b in range(gbc.balls_.n_balls):
         ball_of_row[gbc.balls_.members(b)] = b
     exp_d, exp_i = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb,
-                                  gbc.balls_.ball_labels[qb], k, scope)
+                                  gbc.balls_.ball_labels[qb], k, scope,
+                                  gbc.balls_.centers, _extents(gbc.balls_, X))
     dist, idx = gbc.kneighbors(Q, n_neighbors=k, scope=scope)
     np.testing.assert_allclose(dist, exp_d, rtol=1e-10, atol=1e-12)
     if kind != "duplicates":  # with duplicate rows, equal distances may come in any order
@@ -724,7 +734,7 @@ def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
     np.testing.assert_allclose(np.linalg.norm(X[idx] - Q[:, None, :], axis=2), dist, atol=1e-10)
 
 
-@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+@pytest.mark.parametrize("scope", SCOPE_NAMES)
 def test_queries_in_threads_match_queries_in_one_thread(scope):
     """Large inputs run in threads over row ranges (_parallel.run_rows); small ones in one
     thread. Row by row in small slices must give the same answers."""
@@ -740,6 +750,33 @@ def test_queries_in_threads_match_queries_in_one_thread(scope):
     np.testing.assert_array_equal(whole_i, np.concatenate([i for _, i in sliced]))
 
 
+def test_ball_or_global_searches_the_ball_inside_it_and_all_rows_outside():
+    """Two blobs far apart, one dense, one wide: a query just outside the dense blob's balls
+    has Eq. 16 send it to a wide ball (the smallest ratio) whose rows are farther than the
+    dense blob's; "ball_or_global" gives it the nearest rows anywhere, and a ball's centre
+    (ratio 0, within the ball) that ball's rows, as "ball" does."""
+    rng = np.random.default_rng(3)
+    X = np.vstack([rng.normal(0.0, 0.05, (200, 2)), rng.normal([20.0, 0.0], 2.0, (200, 2))])
+    gbc = GranularBallClustering(min_capacity=10).fit(X)
+    b = gbc.balls_
+    inside = np.ascontiguousarray(b.centers[:5])
+    out = np.array([[1.2, 0.0], [0.0, -1.5]])
+    qb = gbc.predict_ball(out)
+    assert np.all(np.linalg.norm(out - b.centers[qb], axis=1) > _extents(b, X)[qb])
+    for q, (ball_d, _), (all_d, all_i), (got_d, got_i) in zip(
+            out, [gbc.kneighbors(out[i:i + 1], 5, scope="ball") for i in range(2)],
+            [gbc.kneighbors(out[i:i + 1], 5, scope="global") for i in range(2)],
+            [gbc.kneighbors(out[i:i + 1], 5, scope="ball_or_global") for i in range(2)]):
+        np.testing.assert_array_equal(got_i, all_i)
+        np.testing.assert_array_equal(got_d, all_d)
+        assert ball_d[0, 0] > all_d[0, 0]      # the ratio's ball is not where the nearest rows are
+    q_in = np.vstack([inside, out])
+    ball = gbc.kneighbors(inside, 5, scope="ball")
+    mixed = gbc.kneighbors(q_in, 5, scope="ball_or_global")
+    np.testing.assert_array_equal(mixed[1][:5], ball[1])
+    np.testing.assert_array_equal(mixed[1][5:], gbc.kneighbors(out, 5, scope="global")[1])
+
+
 def test_similarity_weights_match_eq1():
     rng = np.random.default_rng(7)
     for k in (1, 2, 5):
@@ -751,7 +788,7 @@ def test_similarity_weights_match_eq1():
         np.testing.assert_allclose(similarity_weights(D).sum(axis=1), 1.0)
 
 
-@pytest.mark.parametrize("scope", ["ball", "cluster", "global"])
+@pytest.mark.parametrize("scope", SCOPE_NAMES)
 def test_regression_matches_brute_force(scope):
     X = random_data("blobs", 400, 3, seed=8)
     Y = np.c_[np.sin(X[:, 0]), X.sum(axis=1)]
@@ -762,7 +799,8 @@ def test_regression_matches_brute_force(scope):
     ball_of_row = np.empty(400, dtype=np.int64)
     for b in range(gbc.balls_.n_balls):
         ball_of_row[gbc.balls_.members(b)] = b
-    dist, idx = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb, gbc.balls_.ball_labels[qb], 5, scope)
+    dist, idx = ref.kneighbors(Q, X, ball_of_row, gbc.labels_, qb, gbc.balls_.ball_labels[qb], 5, scope,
+                               gbc.balls_.centers, _extents(gbc.balls_, X))
     expected = np.einsum("qk,qko->qo", ref.weights(dist), Y[idx])
     np.testing.assert_allclose(reg.predict(Q), expected, rtol=1e-10)
     np.testing.assert_array_equal(reg.predict(np.ascontiguousarray(Q), check_input=False), reg.predict(Q))
