@@ -447,7 +447,7 @@ def _complete(path, row, seed, cache, stage1_cache):
         return
     result = json.loads(path.read_text())
     missing = [key for key, _, _ in PROBES[row]
-               if not {"obs_knn", "support_share"} <= result.get(key, {}).keys()] \
+               if not {"obs_knn", "support_share", "transition"} <= result.get(key, {}).keys()] \
         if row in ("zero-shot", "gbrl") else []
     if not missing and "greedy_lookup" in result:
         return
@@ -833,8 +833,8 @@ def _diagnostic_lines(rows):
                  "where the MC return is the value a critic estimates):"), "",
                 ("| approximation | R^2 of r_hat | MAE of r_hat | R^2 of Q_hat vs MC return | bias of Q_hat | "
                  "R^2 of Q_hat, exact | bias of Q_hat, exact | sd of Q_hat over the probe | "
-                 "R^2 of Q_hat vs the critic's Q |"),
-                "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                 "R^2 of Q_hat vs the critic's Q | R^2 of r_hat looked up on (s, s' - s) |"),
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
         def q_cells(d, prefix):
             return " | ".join(_ms([x.get(f"{prefix}_{part}", np.nan) for x in d])
@@ -846,12 +846,16 @@ def _diagnostic_lines(rows):
             d = [x[part] for x in diags if part in x]
             if d:
                 label += f" ({len(d)} of {len(diags)} seeds)" if len(d) < len(diags) else ""
+                # the transition lookup (``diagnostics.transition_lookup``): nan where not measured
+                lookup = [x.get("transition", {}).get(part, {}).get("r_hat_r2", np.nan)
+                          for x in diags if part in x]
                 out.append(f"| {label} | {_ms([x['r_hat_r2'] for x in d])} | "
                            f"{_ms([x['r_hat_mae'] for x in d])} | {q_cells(d, 'q_hat')} | "
                            f"{_ms([x.get('q_hat_sd', np.nan) for x in d])} | "
-                           f"{_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} |")
-        out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | | |")
-        out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} | |")
+                           f"{_ms([x.get('q_hat_r2_critic', np.nan) for x in d])} | "
+                           f"{_ms(lookup) if part in SCOPES else ''} |")
+        out.append(f"| the agent's critic Q(s, a) | | | {q_cells([x['critic'] for x in diags], 'q')} | | | |")
+        out.append(f"| (the MC return itself) | | | | | | | {_ms([x.get('mc_return_sd', np.nan) for x in diags])} | | |")
     return out
 
 

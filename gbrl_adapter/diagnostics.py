@@ -16,6 +16,7 @@ from sklearn.neighbors import NearestNeighbors
 from granular_ball.cluster import SCOPES
 from granular_ball.regression import similarity_weights
 
+from .approximator import TransitionEncoder
 from .buffers import discounted_returns
 from .guard import greedy_episode
 from .scenarios import make_env, to_env_action
@@ -34,10 +35,12 @@ def probe(trainer, steps, seed, env_id, uniform=False):
     Monte-Carlo return from each step to the end of its episode (unfinished episodes at the end
     are dropped), and whether that return is close to the value a critic estimates: true where
     the episode terminated, or where its time limit is at least ``exact_horizon`` steps away
-    (gamma^h <= 0.05), since a critic bootstraps through a time limit and the return stops."""
+    (gamma^h <= 0.05), since a critic bootstraps through a time limit and the return stops;
+    last, each step's next state."""
     env, agent = make_env(env_id), trainer.agent
     gamma = trainer.config.gamma
     obs_list, actions, rewards, terminated, ends, to_end, finished = [], [], [], [], [], [], []
+    next_list = []
     episode = 0
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -51,6 +54,7 @@ def probe(trainer, steps, seed, env_id, uniform=False):
             action = agent.sample(obs)[0] if agent.on_policy else agent.act(obs, explore=True)
         next_obs, reward, term, truncated, _ = env.step(to_env_action(action, env))
         obs_list.append(obs), actions.append(action), rewards.append(float(reward))
+        next_list.append(next_obs)
         terminated.append(term), ends.append(term or truncated)
         episode += 1
         obs = next_obs
@@ -65,7 +69,7 @@ def probe(trainer, steps, seed, env_id, uniform=False):
     returns = discounted_returns(rewards, terminated, ends[:n], np.zeros(n), gamma)
     exact = np.asarray(finished, bool) | (np.asarray(to_end) >= exact_horizon(gamma))
     return (np.asarray(obs_list[:n], np.float32), np.asarray(actions[:n], np.float32), rewards,
-            returns, exact)
+            returns, exact, np.asarray(next_list[:n], np.float32))
 
 
 def unseen_actions(trainer, seed, env_id=None, steps=PROBE_STEPS):
@@ -87,7 +91,7 @@ def policy_lookup(trainer, seed, env_id=None, steps=PROBE_STEPS):
 
 def _lookup(trainer, seed, env_id, steps, uniform):
     """A probe's true rewards, its r_hat, and Q_hat's R^2 and bias against the critic's Q."""
-    obs, actions, rewards, _, _ = probe(trainer, steps, seed, env_id or trainer.complex_id, uniform)
+    obs, actions, rewards, *_ = probe(trainer, steps, seed, env_id or trainer.complex_id, uniform)
     r_hat, q_hat = trainer.label(obs, actions)
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
     return rewards, r_hat, {"q_hat_r2_critic": r2(critic, q_hat),
@@ -133,8 +137,9 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     against the critic's Q on the same pairs: how much of the values the balls were built from
     the approximation keeps) on a probe of ``steps`` steps in ``env_id`` (default: the complex
     scenario), per scope when the segmentation is the balls, and for ``knn_over_observations``
-    ("obs_knn"); the critic's own Q too; with the balls, the probe's ``support_share``."""
-    obs, actions, rewards, returns, exact = probe(trainer, steps, seed, env_id or trainer.complex_id)
+    ("obs_knn"); the critic's own Q too; with the balls, the probe's ``support_share`` and, per
+    scope, r_hat of the transition lookup (``transition_lookup``) under "transition"."""
+    obs, actions, rewards, returns, exact, next_obs = probe(trainer, steps, seed, env_id or trainer.complex_id)
     approx = trainer.approximator
     Z = approx.encoder.encode(obs, trainer.vae_actions(actions))
     critic = np.asarray(trainer.agent.value(obs, actions), np.float64).reshape(-1)
@@ -157,7 +162,31 @@ def diagnose(trainer, seed, env_id=None, steps=PROBE_STEPS):
     out["critic"] = _q_errors(returns, critic, exact, "q")
     if approx.segmenter == "gb":
         out["support_share"] = support_share(trainer, obs, actions)
+        encoder, lookup = transition_lookup(trainer)
+        X = encoder.encode(obs, next_obs)
+        out["transition"] = {}
+        for scope in SCOPES:
+            regressor = copy.copy(lookup)
+            regressor.scope = scope
+            r_hat = regressor.predict(X)
+            out["transition"][scope] = {"r_hat_r2": r2(rewards, r_hat),
+                                        "r_hat_mae": float(np.abs(rewards - r_hat).mean())}
     return out
+
+
+def transition_lookup(trainer):
+    """``reward_lookup="transition"``'s segmentation of stage 1's transitions (s, s' - s) with
+    their true rewards, as (encoder, regressor): the trainer's own where it has one, otherwise
+    built here from D*'s first ``stage1_size`` samples, the way ``fit_transitions`` builds it."""
+    approx = trainer.approximator
+    if approx.reward_regressor is not None:
+        return approx.transition_encoder, approx.reward_regressor
+    data, n = trainer.dstar.arrays(), trainer.stage1_size
+    encoder = TransitionEncoder()
+    encoder.train({"obs": data["obs"][:n], "next_obs": data["next_obs"][:n]}, 0)
+    regressor = approx._segmentation().fit(encoder.encode(data["obs"][:n], data["next_obs"][:n]),
+                                           np.asarray(data["rewards"][:n], dtype=np.float64))
+    return encoder, regressor
 
 
 def support_share(trainer, obs, actions):

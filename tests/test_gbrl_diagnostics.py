@@ -8,7 +8,8 @@ from gbrl_adapter import Trainer
 from gbrl_adapter.diagnostics import (diagnose, episode_limit, exact_horizon, greedy_lookup,
                                       knn_over_observations,
                                       policy_change, probe, r2, saturated_on_stage1_states,
-                                      stage1_states, support_share, unseen_actions)
+                                      stage1_states, support_share, transition_lookup,
+                                      unseen_actions)
 from granular_ball.regression import similarity_weights
 
 from test_gbrl_training import tiny
@@ -29,8 +30,11 @@ def test_r2_and_the_horizon_of_an_exact_return():
 
 
 def test_a_probe_holds_discounted_returns_of_whole_episodes(trainer):
-    obs, actions, rewards, returns, exact = probe(trainer, 600, 7, trainer.complex_id)
-    assert len(obs) == len(actions) == len(rewards) == len(returns) == len(exact) <= 600
+    obs, actions, rewards, returns, exact, next_obs = probe(trainer, 600, 7, trainer.complex_id)
+    assert len(obs) == len(actions) == len(rewards) == len(returns) == len(exact) == len(next_obs) <= 600
+    # a step's next state is the next row's state, but where an episode ended and another began
+    moved_on = (next_obs[:-1] == obs[1:]).all(axis=1)
+    assert moved_on.mean() > 0.9
     gamma = trainer.config.gamma
     # rows run through each episode in order: R_t = r_t + gamma R_{t+1}, and R = r at an
     # episode's last step (the probe's last row ends an episode)
@@ -61,8 +65,26 @@ def test_diagnose_scores_every_scope_the_reference_and_the_critic(trainer):
         assert set(out[part]) >= {"r_hat_r2", "r_hat_mae", "q_hat_r2", "q_hat_bias", "q_hat_r2_critic"}
         assert out[part]["r_hat_mae"] >= 0.0
     assert 0.0 <= out["support_share"] <= 1.0
+    assert set(out["transition"]) == {"ball", "cluster", "global", "ball_or_global"}
     unseen = unseen_actions(trainer, 11, steps=300)
     assert unseen["transitions"] > 0 and np.isfinite(unseen["r_hat_mae"])
+
+
+def test_the_transition_lookup_is_the_one_stage_2_builds(trainer):
+    """Built from stage 1's transitions when the trainer has none, it answers r_hat as the
+    trainer's own segmentation of them (``Trainer.fit_transitions``) does."""
+    obs, _, rewards, _, _, next_obs = probe(trainer, 300, 5, trainer.complex_id)
+    encoder, lookup = transition_lookup(trainer)
+    built = lookup.predict(encoder.encode(obs, next_obs))
+    assert trainer.approximator.reward_regressor is None
+    trainer.fit_transitions(trainer.stage1_size)
+    try:
+        np.testing.assert_array_equal(trainer.approximator.transition_rewards(obs, next_obs), built)
+        again = transition_lookup(trainer)
+        assert again[1] is trainer.approximator.reward_regressor
+    finally:
+        trainer.approximator.reward_regressor = None
+    assert np.isfinite(r2(rewards, built))
 
 
 def test_the_support_share_knows_dstar_and_not_far_pairs(trainer):
