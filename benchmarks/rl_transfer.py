@@ -35,7 +35,7 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
     gbrl-tc, gbrl-tcp      both of those; and with reward_penalty=1 (MOPO's pessimism), each with
                 its knn-, kmeans- and dbscan- ablations; the report checks their targets too
     gbrl-tcp-cluster, gbrl-tcp-bog   gbrl-tcp with scope=cluster; with scope=ball_or_global
-                (a transition in no ball takes its k nearest anywhere, Eq. 2)
+                (a transition outside the ball Eq. 16 assigns takes its k nearest anywhere, Eq. 2)
 
 The positive controls (``CONTROLS``) run both stages in one scenario, so that the balls label
 the scenario their samples came from: "control" stops stage 1 while the reward still improves
@@ -199,8 +199,8 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-tcp-cluster": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
                          "scope=cluster", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
                                            "reward_penalty": 1.0, "scope": "cluster"}),
-    # the same, with Eq. 2's rule for a transition in no ball (the k nearest anywhere) in place
-    # of Eq. 16's nearest ratio; inside its ball a query keeps the ball's rows
+    # the same, with Eq. 2's rule for a transition outside its ball (the k nearest anywhere) in
+    # place of Eq. 16's nearest ratio; within its ball a query keeps the ball's rows
     "gbrl-tcp-bog": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
                      "scope=ball_or_global", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
                                               "reward_penalty": 1.0, "scope": "ball_or_global"}),

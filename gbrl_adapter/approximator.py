@@ -1,7 +1,8 @@
 """Value approximation in the latent space: (s, a) -> z -> neighbours in z -> (r_hat, Q_hat) (Eq. 15-16).
 
 ``segmenter="gb"`` is the paper's GBR, through ``granular_ball.GranularBallRegressor`` with the
-scopes "ball" (Eq. 16), "cluster" and "global" (plain kNN, Fig. 5's ablation). "kmeans" and
+scopes "ball" (Eq. 16), "cluster", "global" (plain kNN, Fig. 5's ablation) and
+"ball_or_global" (the ball for a query within it, else the whole space: Eq. 2). "kmeans" and
 "dbscan" are Table 12's drop-in segmenters: a query's neighbours are sought inside the cluster it
 is assigned to (KMeans' nearest centre; DBSCAN's nearest core sample within eps, otherwise the
 whole space, Eq. 2's second case), with the same weights (Eq. 1). Without ``eps`` DBSCAN takes

@@ -24,10 +24,14 @@ from .balls import (
 )
 
 MAX_TOTAL_WEIGHT = 2.0**53   # sums of weights up to this stay exact for integers, and in range
-# kneighbors' scopes and the search each runs; "ball_or_global" searches the query's ball when
-# the query lies within the ball's extent (its farthest row) and all rows otherwise
-SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER, "global": _assign.SCOPE_GLOBAL,
-          "ball_or_global": _assign.SCOPE_BALL}
+# kneighbors' scopes; "ball_or_global" searches the query's ball when the query lies within the
+# ball's extent (its farthest row) and all rows otherwise, by the kernel's other scopes
+SCOPES = ("ball", "cluster", "global", "ball_or_global")
+_KERNEL_SCOPES = {"ball": _assign.SCOPE_BALL, "cluster": _assign.SCOPE_CLUSTER,
+                  "global": _assign.SCOPE_GLOBAL}
+# A ball's farthest row lies at its extent, but its distance summed in another order may round
+# above it: "within" allows this relative excess.
+EXTENT_RTOL = 1e-12
 
 
 def _appended(rows, weight, new_rows, new_weight):
@@ -455,10 +459,12 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         query_ball = (np.zeros(X.shape[0], dtype=np.int64) if scope == "global"
                       else self._predict_ball(X))
         if scope != "ball_or_global":
-            return self._search_rows(X, query_ball, n_neighbors, SCOPES[scope])
+            return self._search_rows(X, query_ball, n_neighbors, _KERNEL_SCOPES[scope])
         b = self.balls_
         extent = b.tree_bound[b.first_leaf:][query_ball]
-        outside = np.square(X - b.centers[query_ball]).sum(axis=1) > np.square(extent)
+        offset = X - b.centers[query_ball]
+        outside = np.sqrt(np.einsum("ij,ij->i", offset, offset)) > extent * (1.0 + EXTENT_RTOL)
+        del offset
         if not outside.any():
             return self._search_rows(X, query_ball, n_neighbors, _assign.SCOPE_BALL)
         dist = np.empty((X.shape[0], int(n_neighbors)))

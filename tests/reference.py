@@ -105,7 +105,8 @@ def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, 
     """Brute-force k nearest rows in the query's ball / cluster / everywhere, the scope widening
     (ball -> cluster -> all) when it holds fewer than k rows. Ties: smaller index first.
     "ball_or_global" (needs the balls' ``centers`` and ``extents``, each ball's largest distance
-    of a row to its centre): "ball" for a query within its ball's extent, "global" otherwise."""
+    of a row to its centre): "ball" for a query within its ball's extent (up to a relative 1e-12,
+    as a row at the extent may round above it), "global" otherwise."""
     X = np.asarray(X, np.float64)
     out_d, out_i = [], []
     for q, b, c in zip(np.asarray(Q, np.float64), query_ball, query_cluster):
@@ -113,7 +114,7 @@ def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, 
         in_cluster = np.flatnonzero(cluster_of_row == c)
         row_scope = scope
         if scope == "ball_or_global":
-            row_scope = "ball" if np.linalg.norm(q - centers[b]) <= extents[b] else "global"
+            row_scope = "ball" if np.linalg.norm(q - centers[b]) <= extents[b] * (1 + 1e-12) else "global"
         if row_scope == "ball" and in_ball.size >= k:
             cand = in_ball
         elif row_scope != "global" and in_cluster.size >= k:

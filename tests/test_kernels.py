@@ -718,7 +718,7 @@ def _extents(balls, X):
 @pytest.mark.parametrize("kind,n,d,eta", CASES[:6])
 def test_kneighbors_match_brute_force(kind, n, d, eta, k, scope):
     X = random_data(kind, n, d, seed=5)
-    Q = random_data(kind, 60, d, seed=6)
+    Q = np.vstack([random_data(kind, 60, d, seed=6), X[::7]])   # training rows too: within their balls
     gbc = GranularBallClustering(min_capacity=eta).fit(X)
     qb = gbc.predict_ball(Q)
     ball_of_row = np.empty(n, dtype=np.int64)
@@ -775,6 +775,24 @@ def test_ball_or_global_searches_the_ball_inside_it_and_all_rows_outside():
     mixed = gbc.kneighbors(q_in, 5, scope="ball_or_global")
     np.testing.assert_array_equal(mixed[1][:5], ball[1])
     np.testing.assert_array_equal(mixed[1][5:], gbc.kneighbors(out, 5, scope="global")[1])
+
+
+@pytest.mark.parametrize("d", [2, 8, 40])
+def test_ball_or_global_keeps_every_row_within_the_ball_that_holds_it(d):
+    """A training row that Eq. 16 sends to its own ball lies within that ball's extent, the
+    farthest row included, whose distance summed in another order may round above the extent:
+    "ball_or_global" answers it as "ball" does. Repeated rows put many rows at the extent."""
+    rng = np.random.default_rng(d)
+    X = np.vstack([rng.normal(size=(1500, d)), np.repeat(rng.normal(size=(25, d)), 20, axis=0)])
+    gbc = GranularBallClustering(min_capacity=10).fit(X)
+    ball_of_row = np.empty(len(X), dtype=np.int64)
+    for b in range(gbc.balls_.n_balls):
+        ball_of_row[gbc.balls_.members(b)] = b
+    own = np.flatnonzero(gbc.predict_ball(X) == ball_of_row)
+    assert len(own) > len(X) // 2
+    Q = X[own]
+    np.testing.assert_array_equal(gbc.kneighbors(Q, 5, scope="ball_or_global")[1],
+                                  gbc.kneighbors(Q, 5, scope="ball")[1])
 
 
 def test_similarity_weights_match_eq1():

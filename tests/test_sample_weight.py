@@ -144,7 +144,7 @@ def test_zero_weights_are_removed_rows():
     zero = np.flatnonzero(w == 0)
     assert len(zero) > 0 and (weighted.labels_[zero] >= 0).all()
     np.testing.assert_array_equal(weighted.labels_[zero], removed.predict(X[zero]))
-    for scope in ("ball", "cluster", "global"):
+    for scope in ("ball", "cluster", "global", "ball_or_global"):
         idx = weighted.kneighbors(X[:50], 7, scope=scope, return_distance=False)
         assert (w[idx] > 0).all()
         np.testing.assert_array_equal(
