@@ -619,7 +619,8 @@ METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
 # the positive controls' headline: GBRL's variants beside it (row, column)
 CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
                     ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"),
-                    ("gbrl-tcp-cluster", "gbrl-tcp, scope=cluster"))
+                    ("gbrl-tcp-cluster", "gbrl-tcp, scope=cluster"),
+                    ("gbrl-tcp-bog", "gbrl-tcp, scope=ball_or_global"))
 
 
 def _targets(rows, measure, method=METHODS[0]):
@@ -646,7 +647,7 @@ def _targets(rows, measure, method=METHODS[0]):
         if name in success:
             (g2, other), n2 = paired(gbrl, name)
             if n2:
-                others[name] = (g2.mean() - other.mean(), n2, (g2 - other).std())
+                others[name] = (g2.mean() - other.mean(), n2, (g2 - other).std(), other.mean())
     return {"seeds": n, "means": (z.mean(), g.mean(), w.mean()),
             "ratio": g.mean() / w.mean() if w.mean() > 0 else float("nan"),
             "gain": g.mean() - z.mean(), "spread": max(g.std(), z.std()), "others": others,
@@ -672,7 +673,7 @@ def _target_lines(rows, measure, what):
                 f"{name} / with-reward = {t['ratio']:.2f} (target >= {RATIO_TARGET:.2f}); {name} - zero-shot = "
                 f"{t['gain']:+.2f} against a seed spread of {t['spread']:.2f} ({t['seeds']} seeds)")]
         out += [f"; {name} - {other} = {diff:+.2f} ({n} seeds, sd of the seed-wise difference {sd:.2f})"
-                for other, (diff, n, sd) in t["others"].items()]
+                for other, (diff, n, sd, _) in t["others"].items()]
         lines.append("".join(out))
     return lines
 
@@ -685,8 +686,8 @@ def _variant(t, name):
     """A variant row's mean success over the seeds it shares with GBRL (``_targets``' others)."""
     if name not in t["others"]:
         return "n/a"
-    diff, n, _ = t["others"][name]
-    return f"{t['means'][1] - diff:.2f}" + ("" if n == t["seeds"] else f" ({n} seeds)")
+    _, n, _, mean = t["others"][name]
+    return f"{mean:.2f}" + ("" if n == t["seeds"] else f" ({n} seeds)")
 
 
 def _headline_lines(by_pair):
