@@ -12,28 +12,19 @@ ball that holds the transition and the radius of the balls it picks against the 
     python benchmarks/stationary_lookup.py --cache benchmarks/.cache/rl_transfer
 """
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from results_md import replace_section
-from rl_transfer import PAIRS, _provenance, _stage1, _write, stage1_cache, stage1_dir
+from seed_study import main, stage1_trainer, stored
 
-from gbrl_adapter import Config, Trainer
-
-HERE = Path(__file__).resolve().parent
 SCOPES = ("ball", "cluster", "global")
 
 
 def run_seed(pair, seed, cache):
-    settings, (pre, _) = PAIRS[pair]
-    checkpoint, _ = _stage1(stage1_dir(stage1_cache(cache, pair, pre), seed),
-                            Config(seed=seed, pretrain_steps=pre, **settings))
-    trainer = Trainer.load(checkpoint, overrides={"reward_lookup": "transition"})
+    trainer = stage1_trainer(pair, seed, cache, reward_lookup="transition")
     n = trainer.stage1_size
     trainer.fit_transitions(n)
     approximator = trainer.approximator
@@ -54,13 +45,11 @@ def run_seed(pair, seed, cache):
     result["ball"].update(own_ball=float((picked == holder).mean()),
                           picked_radius=float(balls.radii[picked].mean()),
                           median_radius=float(np.median(balls.radii)))
-    result["provenance"] = _provenance()
     return result
 
 
 def report(results, pair):
-    rs = [json.loads(p.read_text()) for p in sorted(Path(results).glob(f"{pair}_seed*.json"),
-                                                     key=lambda p: int(p.stem.split("seed")[1]))]
+    rs = stored(results, pair)
     if not rs:
         return "no results"
     lines = [f"`{pair}`: D*'s own stationary transitions (s' = s, true reward "
@@ -79,28 +68,6 @@ def report(results, pair):
     return "\n".join(lines)
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--pair", default="large-start-ppo", choices=sorted(PAIRS))
-    parser.add_argument("--seeds", type=int, default=20, help="the end seed (exclusive)")
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer",
-                        help="rl_transfer's cache of stage 1 checkpoints")
-    parser.add_argument("--results", type=Path, default=HERE / "results" / "stationary_lookup")
-    parser.add_argument("--section", default="stationary_lookup", help="the RESULTS.md section")
-    parser.add_argument("--report", action="store_true", help="only build the table")
-    args = parser.parse_args()
-    _provenance()
-    for seed in [] if args.report else range(args.first_seed, args.seeds):
-        path = args.results / f"{args.pair}_seed{seed}.json"
-        if not path.exists():
-            _write(path, run_seed(args.pair, seed, args.cache))
-    text = report(args.results, args.pair)
-    print(text)
-    replace_section(args.section, "What the transition lookup pays a move into a wall: "
-                    "`python benchmarks/stationary_lookup.py`", text)
-
-
 if __name__ == "__main__":
-    main()
+    main(__doc__, "stationary_lookup", "What the transition lookup pays a move into a wall: "
+         "`python benchmarks/stationary_lookup.py`", run_seed, report, "large-start-ppo", 20)

@@ -14,8 +14,6 @@ ball).
     python benchmarks/wide_ball_lookup.py --pair doorkey6-r1-ppo --cache benchmarks/.cache/rl_transfer
 """
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -23,21 +21,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from results_md import replace_section
-from rl_transfer import EVAL_SEED, PAIRS, _provenance, _stage1, _write, stage1_cache, stage1_dir
+from rl_transfer import EVAL_SEED
+from seed_study import main, stage1_trainer, stored
 
-from gbrl_adapter import Config, Trainer
 from gbrl_adapter.diagnostics import PROBE_STEPS, probe, transition_lookup
 
-HERE = Path(__file__).resolve().parent
 SCOPES = ("ball", "ball_or_global", "global")
 
 
 def run_seed(pair, seed, cache):
-    settings, (pre, _) = PAIRS[pair]
-    checkpoint, _ = _stage1(stage1_dir(stage1_cache(cache, pair, pre), seed),
-                            Config(seed=seed, pretrain_steps=pre, **settings))
-    trainer = Trainer.load(checkpoint)
+    trainer = stage1_trainer(pair, seed, cache)
     obs, _, rewards, _, _, next_obs = probe(trainer, PROBE_STEPS, EVAL_SEED + 3, trainer.complex_id)
     encoder, regressor = transition_lookup(trainer)
     X = encoder.encode(obs, next_obs)
@@ -60,7 +53,6 @@ def run_seed(pair, seed, cache):
         error = np.abs(regressor.predict(X) - rewards)
         result[scope] = {"mae": float(error.mean()),
                          "mae_inside_other": float(error[wide].mean()) if wide.any() else None}
-    result["provenance"] = _provenance()
     return result
 
 
@@ -69,8 +61,7 @@ def _cell(value, fmt):
 
 
 def report(results, pair):
-    rs = [json.loads(p.read_text()) for p in sorted(Path(results).glob(f"{pair}_seed*.json"),
-                                                     key=lambda p: int(p.stem.split("seed")[1]))]
+    rs = stored(results, pair)
     if not rs:
         return "no results"
     lines = [f"`{pair}`: the stage 1 policy's exploring probe of the complex scenario "
@@ -92,28 +83,6 @@ def report(results, pair):
     return "\n".join(lines)
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--pair", default="doorkey6-r1-ppo", choices=sorted(PAIRS))
-    parser.add_argument("--seeds", type=int, default=10, help="the end seed (exclusive)")
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--cache", type=Path, default=HERE / ".cache" / "rl_transfer",
-                        help="rl_transfer's cache of stage 1 checkpoints")
-    parser.add_argument("--results", type=Path, default=HERE / "results" / "wide_ball_lookup")
-    parser.add_argument("--section", default="wide_ball_lookup", help="the RESULTS.md section")
-    parser.add_argument("--report", action="store_true", help="only build the table")
-    args = parser.parse_args()
-    _provenance()
-    for seed in [] if args.report else range(args.first_seed, args.seeds):
-        path = args.results / f"{args.pair}_seed{seed}.json"
-        if not path.exists():
-            _write(path, run_seed(args.pair, seed, args.cache))
-    text = report(args.results, args.pair)
-    print(text)
-    replace_section(args.section, "Where Eq. 16 sends the complex scenario's transitions: "
-                    "`python benchmarks/wide_ball_lookup.py`", text)
-
-
 if __name__ == "__main__":
-    main()
+    main(__doc__, "wide_ball_lookup", "Where Eq. 16 sends the complex scenario's transitions: "
+         "`python benchmarks/wide_ball_lookup.py`", run_seed, report, "doorkey6-r1-ppo", 10)
