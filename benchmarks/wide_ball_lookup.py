@@ -65,7 +65,7 @@ def report(results, pair):
     if not rs:
         return "no results"
     lines = [f"`{pair}`: the stage 1 policy's exploring probe of the complex scenario "
-             f"({rs[0]['transitions']}+ transitions a seed) looked up in stage 1's transition "
+             f"({min(r['transitions'] for r in rs)}+ transitions a seed) looked up in stage 1's transition "
              "lookup. outside: beyond the farthest row of the ball Eq. 16 gives them; other ball: "
              "Eq. 16's ball is not the nearest centre's (radii: the medians, over those, of Eq. 16's "
              "ball's radius and of the nearest centre's ball's; 0 for a ball of one repeated row); inside another: within Eq. 16's ball, which is not the nearest "
