@@ -38,8 +38,7 @@ def run_seed(pair, seed, cache):
     balls = clusterer.balls_
     Q = clusterer._query(X)                    # in the balls' units
     picked = clusterer.predict_ball(X)
-    distance = np.linalg.norm(Q - balls.centers[picked], axis=1)
-    outside = distance > balls.tree_bound[balls.first_leaf:][picked] * (1.0 + 1e-12)
+    outside = clusterer._outside_ball(Q, picked)    # as kneighbors(scope="ball_or_global") tests it
     nearest = cKDTree(balls.centers).query(Q, 1)[1]
     other = picked != nearest
     wide = other & ~outside

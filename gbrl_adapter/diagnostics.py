@@ -179,14 +179,12 @@ def transition_lookup(trainer):
     their true rewards, as (encoder, regressor): the trainer's own where it has one, otherwise
     built here from D*'s first ``stage1_size`` samples, the way ``fit_transitions`` builds it."""
     approx = trainer.approximator
-    if approx.reward_regressor is not None:
-        return approx.transition_encoder, approx.reward_regressor
-    data, n = trainer.dstar.arrays(), trainer.stage1_size
-    encoder = TransitionEncoder()
-    encoder.train({"obs": data["obs"][:n], "next_obs": data["next_obs"][:n]}, 0)
-    regressor = approx._segmentation().fit(encoder.encode(data["obs"][:n], data["next_obs"][:n]),
-                                           np.asarray(data["rewards"][:n], dtype=np.float64))
-    return encoder, regressor
+    if approx.reward_regressor is None:
+        data, n = trainer.dstar.arrays(), trainer.stage1_size
+        approx = copy.copy(approx)             # the trainer's own keeps no transitions
+        approx.transition_encoder = TransitionEncoder()
+        approx.fit_transitions(data["obs"][:n], data["next_obs"][:n], data["rewards"][:n])
+    return approx.transition_encoder, approx.reward_regressor
 
 
 def support_share(trainer, obs, actions):

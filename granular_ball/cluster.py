@@ -424,8 +424,8 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
             cluster, or all training rows. "ball_or_global" takes the query's ball only when
             the query lies within it (no farther from the centre than the ball's farthest
             row) and all rows otherwise: Eq. 2's rule for a query in no class, where Eq. 16
-            takes the ball of the smallest ratio however far it is. A scope holding fewer than k rows widens to the
-            next (ball -> cluster -> all), so every query gets k neighbours.
+            takes the ball of the smallest ratio however far it is. A scope holding fewer than
+            k rows widens to the next (ball -> cluster -> all), so every query gets k neighbours.
         return_distance : bool, default=True
 
         Returns
@@ -460,11 +460,7 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
                       else self._predict_ball(X))
         if scope != "ball_or_global":
             return self._search_rows(X, query_ball, n_neighbors, _KERNEL_SCOPES[scope])
-        b = self.balls_
-        extent = b.tree_bound[b.first_leaf:][query_ball]
-        offset = X - b.centers[query_ball]
-        outside = np.sqrt(np.einsum("ij,ij->i", offset, offset)) > extent * (1.0 + EXTENT_RTOL)
-        del offset
+        outside = self._outside_ball(X, query_ball)
         if not outside.any():
             return self._search_rows(X, query_ball, n_neighbors, _assign.SCOPE_BALL)
         dist = np.empty((X.shape[0], int(n_neighbors)))
@@ -474,6 +470,14 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
                 dist[rows], idx[rows] = self._search_rows(
                     np.ascontiguousarray(X[rows]), query_ball[rows], n_neighbors, code)
         return dist, idx
+
+    def _outside_ball(self, X, query_ball):
+        """Whether each row of ``X`` (in the balls' units) lies beyond the farthest row of its
+        ball ``query_ball``, up to ``EXTENT_RTOL``."""
+        b = self.balls_
+        offset = X - b.centers[query_ball]
+        distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+        return distance > b.tree_bound[b.first_leaf:][query_ball] * (1.0 + EXTENT_RTOL)
 
     def _search_rows(self, X, query_ball, n_neighbors, code):
         """The k nearest training rows of each row of ``X`` by one kernel scope ``code``."""
