@@ -295,18 +295,22 @@ def _write(path, result):
 
 def _cached_stage1(cache, build):
     """The finished stage 1 checkpoint in ``cache`` and its times; when it is missing,
-    ``build(path)`` writes it and returns the times (a ``_Clock`` reading)."""
-    cache.mkdir(parents=True, exist_ok=True)
+    ``build(path)`` writes it into the emptied ``cache`` and returns the times (a ``_Clock``
+    reading). An interrupted attempt starts over, as a row's does: a resumed stage 1 restarts
+    the episode under way (``tests/test_cli_faults.py``), so it would not be the seed's run that
+    every row of the seed starts from and that a later session reproduces."""
     path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
     if not (path.exists() and timing.exists()):
+        shutil.rmtree(cache, ignore_errors=True)
+        cache.mkdir(parents=True)
         timing.write_text(json.dumps(build(path)))
     return path, json.loads(timing.read_text())
 
 
 def _stage1(cache, config):
-    """Stage 1 in ``cache``: resumed from an interrupted checkpoint, or run."""
+    """Stage 1 in ``cache``, run from its start (``_cached_stage1``)."""
     def build(path):
-        trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
+        trainer = Trainer(config, run_dir=cache)
         (cache / "config.json").write_text(config.to_json())
         clock = _Clock()
         trainer.pretrain()
