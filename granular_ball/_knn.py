@@ -92,6 +92,7 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, shrink, part, pa
     bound = np.empty(n_blocks)              # a min-heap of the blocks' lower bounds from A
     ids = np.empty(n_blocks, dtype=np.int64)
     top = np.int64(0)                       # not the literal 0, which numba would compile apart
+    sq_screen = sq * (1.0 - _MARGIN)        # the screen's |b|^2 term, margin applied once
     for A in range(part, n_blocks, parts):
         a0, a1 = b_first[A], b_stop[A]
         for B in range(n_blocks):
@@ -116,10 +117,12 @@ def nearest_centres(C, sq, b_first, b_stop, b_center, b_radius, shrink, part, pa
             for i in range(a0, a1):
                 if np.sqrt(_sq_dist(C, i, b_center, B)) - b_radius[B] > best_d[i, k] * shrink:
                     continue
-                limit = best_d[i, k] ** 2
+                # |a|^2 + |b|^2 - 2 a.b > L (1 + margin) + margin (|a|^2 + |b|^2), rearranged
+                # so that the loop over j adds and compares only: its branch is rarely taken
+                rest = best_d[i, k] ** 2 * (1.0 + _MARGIN) - (1.0 - _MARGIN) * sq[i]
+                row = dots[i - a0]
                 for j in range(b0, b1):
-                    screen = sq[i] + sq[j] - 2.0 * dots[i - a0, j - b0]
-                    if j == i or screen > limit * (1.0 + _MARGIN) + _MARGIN * (sq[i] + sq[j]):
+                    if sq_screen[j] - 2.0 * row[j - b0] > rest or j == i:
                         continue
                     _offer(best_d, best_i, i, np.sqrt(_sq_dist(C, i, C, j)), j)
-                    limit = best_d[i, k] ** 2
+                    rest = best_d[i, k] ** 2 * (1.0 + _MARGIN) - (1.0 - _MARGIN) * sq[i]
