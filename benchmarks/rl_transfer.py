@@ -36,6 +36,8 @@ that stage 1 with its VAE trained anew as a whole stage 1 would have trained it
                 its knn-, kmeans- and dbscan- ablations; the report checks their targets too
     gbrl-tcp-cluster, gbrl-tcp-bog   gbrl-tcp with scope=cluster; with scope=ball_or_global
                 (a transition outside the ball Eq. 16 assigns takes its k nearest anywhere, Eq. 2)
+    gbrl-tcp-freeze   gbrl-tcp with ball_capacity_mode=freeze (the clustering's default reading
+                of the capacity: a split that leaves a child under min_capacity stays)
 
 The positive controls (``CONTROLS``) run both stages in one scenario, so that the balls label
 the scenario their samples came from: "control" stops stage 1 while the reward still improves
@@ -204,6 +206,13 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "gbrl-tcp-bog": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
                      "scope=ball_or_global", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
                                               "reward_penalty": 1.0, "scope": "ball_or_global"}),
+    # the same, with the balls split under the "freeze" reading of the capacity instead of
+    # "reject", which undoes a split that would leave a child under min_capacity and so keeps
+    # the wide balls that Eq. 16 sends far transitions to (benchmarks/wide_ball_lookup.py)
+    "gbrl-tcp-freeze": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
+                        "ball_capacity_mode=freeze", {"reward_lookup": "transition",
+                                                      "stage2_bootstrap": "critic", "reward_penalty": 1.0,
+                                                      "ball_capacity_mode": "freeze"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
@@ -613,18 +622,20 @@ def report(results, figures, section="rl_transfer"):
 ABLATIONS = ("knn", "kmeans", "dbscan")   # the segmenters that the balls are to beat (the target)
 RATIO_TARGET = 0.9                          # GBRL's share of the with-reward row's success (the target)
 VARIANTS = ("gbrl-paper", "gbrl-halt", "gbrl-transition", "gbrl-critic", "gbrl-tc", "gbrl-tcp",
-            "gbrl-tcp-cluster", "gbrl-tcp-bog")
+            "gbrl-tcp-cluster", "gbrl-tcp-bog", "gbrl-tcp-freeze")
 # the stage 2s whose targets the report checks: (row, its ablations, the rows it is compared with)
 METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
            ("gbrl-tc", tuple(f"{a}-tc" for a in ABLATIONS), ("gbrl", "gbrl-transition", "gbrl-critic")),
            ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")),
            ("gbrl-tcp-cluster", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")),
-           ("gbrl-tcp-bog", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
+           ("gbrl-tcp-bog", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")),
+           ("gbrl-tcp-freeze", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
 # the positive controls' headline: GBRL's variants beside it (row, column)
 CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
                     ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"),
                     ("gbrl-tcp-cluster", "gbrl-tcp, scope=cluster"),
-                    ("gbrl-tcp-bog", "gbrl-tcp, scope=ball_or_global"))
+                    ("gbrl-tcp-bog", "gbrl-tcp, scope=ball_or_global"),
+                    ("gbrl-tcp-freeze", "gbrl-tcp, ball_capacity_mode=freeze"))
 
 
 def _targets(rows, measure, method=METHODS[0]):
