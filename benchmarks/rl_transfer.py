@@ -102,7 +102,7 @@ from gbrl_adapter.diagnostics import (PROBE_STEPS, diagnose, episode_limit, gree
                                       stage1_states, unseen_actions)
 from gbrl_adapter.plots import _pyplot
 from gbrl_adapter.scenarios import resolve
-from gbrl_adapter.training import CHECKPOINT
+from gbrl_adapter.training import CHECKPOINT, read_checkpoint
 from granular_ball.cluster import SCOPES
 
 HERE = Path(__file__).resolve().parent
@@ -302,24 +302,35 @@ def _write(path, result):
     os.replace(tmp, path)
 
 
+def _finished_stage1(path):
+    """Whether ``path`` holds a checkpoint past stage 1 (unreadable or absent: no)."""
+    try:
+        return path.exists() and read_checkpoint(path)["stage"] != "pretrain"
+    except ValueError:
+        return False
+
+
 def _cached_stage1(cache, build):
-    """The finished stage 1 checkpoint in ``cache`` and its times; when it is missing,
-    ``build(path)`` writes it into the emptied ``cache`` and returns the times (a ``_Clock``
-    reading). An interrupted attempt starts over, as a row's does: a resumed stage 1 restarts
-    the episode under way (``tests/test_cli_faults.py``), so it would not be the seed's run that
-    every row of the seed starts from and that a later session reproduces."""
+    """The finished stage 1 checkpoint in ``cache`` and its times; when they are missing,
+    ``build(path)`` writes them and returns the times (a ``_Clock`` reading). An interrupted
+    attempt starts over in the emptied ``cache``, as a row's does: resuming from its checkpoint
+    restarts the episode under way (``tests/test_cli_faults.py``), so it would not be the
+    seed's run that every row of the seed starts from and that a later session reproduces.
+    One process at a time builds a seed's stage 1: another one would start it over."""
     path, timing = cache / CHECKPOINT, cache / "stage1_time.json"
     if not (path.exists() and timing.exists()):
-        shutil.rmtree(cache, ignore_errors=True)
-        cache.mkdir(parents=True)
+        if not _finished_stage1(path):
+            shutil.rmtree(cache, ignore_errors=True)
+        cache.mkdir(parents=True, exist_ok=True)
         timing.write_text(json.dumps(build(path)))
     return path, json.loads(timing.read_text())
 
 
 def _stage1(cache, config):
-    """Stage 1 in ``cache``, run from its start (``_cached_stage1``)."""
+    """Stage 1 in ``cache`` (``_cached_stage1``): run from its start, or the finished one
+    loaded (its steps are not run again)."""
     def build(path):
-        trainer = Trainer(config, run_dir=cache)
+        trainer = Trainer.load(path, run_dir=cache) if path.exists() else Trainer(config, run_dir=cache)
         (cache / "config.json").write_text(config.to_json())
         clock = _Clock()
         trainer.pretrain()
@@ -629,7 +640,7 @@ METHODS = (("gbrl", ABLATIONS, (*VAE_ROWS, *VARIANTS)),
            ("gbrl-tcp", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tc")),
            ("gbrl-tcp-cluster", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")),
            ("gbrl-tcp-bog", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")),
-           ("gbrl-tcp-freeze", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp")))
+           ("gbrl-tcp-freeze", tuple(f"{a}-tcp" for a in ABLATIONS), ("gbrl", "gbrl-tcp", "gbrl-tcp-cluster")))
 # the positive controls' headline: GBRL's variants beside it (row, column)
 CONTROL_VARIANTS = (("gbrl-paper", "GBRL, the paper's stage 2"), ("gbrl-halt", "GBRL, stage2_halt=1"),
                     ("gbrl-tc", "gbrl-tc"), ("gbrl-tcp", "gbrl-tcp"),
