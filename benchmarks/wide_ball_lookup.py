@@ -9,7 +9,8 @@ rows for those), the share sent to another ball than the one of the nearest cent
 radii of Eq. 16's ball and of that nearest ball among those, and the mean absolute
 error of r_hat against the true reward by scope, over all transitions and over those that lie
 inside a ball other than the nearest centre's (where "ball_or_global" still searches Eq. 16's
-ball).
+ball); each with the regressor's balls split under both readings of the capacity
+(``CAPACITY_MODES``), the lookup of the ``gbrl-tcp`` and ``gbrl-tcp-freeze`` rows.
 
     python benchmarks/wide_ball_lookup.py --pair doorkey6-r1-ppo --cache benchmarks/.cache/rl_transfer
 """
@@ -27,12 +28,22 @@ from seed_study import main, stage1_trainer, stored
 from gbrl_adapter.diagnostics import PROBE_STEPS, probe, transition_lookup
 
 SCOPES = ("ball", "ball_or_global", "global")
+CAPACITY_MODES = ("reject", "freeze")   # the regressor's readings of the capacity (its default first)
 
 
 def run_seed(pair, seed, cache):
-    trainer = stage1_trainer(pair, seed, cache)
-    obs, _, rewards, _, _, next_obs = probe(trainer, PROBE_STEPS, EVAL_SEED + 3, trainer.complex_id)
-    encoder, regressor = transition_lookup(trainer)
+    result = {"pair": pair, "seed": seed}
+    for mode in CAPACITY_MODES:
+        trainer = stage1_trainer(pair, seed, cache, ball_capacity_mode=mode)
+        obs, _, rewards, _, _, next_obs = probe(trainer, PROBE_STEPS, EVAL_SEED + 3, trainer.complex_id)
+        result["transitions"] = len(rewards)
+        result[mode] = lookup_study(*transition_lookup(trainer), obs, next_obs, rewards)
+    return result
+
+
+def lookup_study(encoder, regressor, obs, next_obs, rewards):
+    """Where Eq. 16 sends the transitions (obs, next_obs) in the lookup (encoder, regressor),
+    and the error of r_hat against their true ``rewards`` by scope."""
     X = encoder.encode(obs, next_obs)
     clusterer = regressor.clusterer_
     balls = clusterer.balls_
@@ -42,7 +53,7 @@ def run_seed(pair, seed, cache):
     nearest = cKDTree(balls.centers).query(Q, 1)[1]
     other = picked != nearest
     wide = other & ~outside
-    result = {"pair": pair, "seed": seed, "transitions": len(rewards), "balls": int(balls.n_balls),
+    result = {"balls": int(balls.n_balls),
               "outside": float(outside.mean()), "other_ball": float(other.mean()),
               "inside_other_ball": float(wide.mean()),
               "radius_picked": float(np.median(balls.radii[picked[other]])) if other.any() else None,
@@ -69,16 +80,19 @@ def report(results, pair):
              "Eq. 16's ball is not the nearest centre's (radii: the medians, over those, of Eq. 16's "
              "ball's radius and of the nearest centre's ball's; 0 for a ball of one repeated row); inside another: within Eq. 16's ball, which is not the nearest "
              "centre's. MAE of r_hat against the true reward, over all transitions / over those "
-             "inside another ball.", "",
-             "| seed | balls | outside | other ball | radii: Eq. 16's, nearest | inside another | "
+             "inside another ball. capacity: the regressor's balls split under the reject "
+             "reading of min_capacity (its default) or the freeze one (`ball_capacity_mode`).", "",
+             "| seed | capacity | balls | outside | other ball | radii: Eq. 16's, nearest | inside another | "
              + " | ".join(f"MAE, {s}" for s in SCOPES) + " |",
-             "|---:|---:|---:|---:|---:|---:|" + "---:|" * len(SCOPES)]
+             "|---:|---|---:|---:|---:|---:|---:|" + "---:|" * len(SCOPES)]
     for r in rs:
-        cells = [f"{r[s]['mae']:.3f} / {_cell(r[s]['mae_inside_other'], '.3f')}" for s in SCOPES]
-        lines.append(f"| {r['seed']} | {r['balls']} | {r['outside']:.2f} | {r['other_ball']:.2f} | "
-                     f"{_cell(r['radius_picked'], '.2f')}, {_cell(r['radius_nearest'], '.2f')} | "
-                     f"{r['inside_other_ball']:.2f} | "
-                     + " | ".join(cells) + " |")
+        for mode in CAPACITY_MODES:
+            m = r[mode]
+            cells = [f"{m[s]['mae']:.3f} / {_cell(m[s]['mae_inside_other'], '.3f')}" for s in SCOPES]
+            lines.append(f"| {r['seed']} | {mode} | {m['balls']} | {m['outside']:.2f} | "
+                         f"{m['other_ball']:.2f} | {_cell(m['radius_picked'], '.2f')}, "
+                         f"{_cell(m['radius_nearest'], '.2f')} | {m['inside_other_ball']:.2f} | "
+                         + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
