@@ -157,6 +157,9 @@ CONTROLS = ("control-td3", "keep-td3", "control-ppo", "keep-ppo", "control-large
 def is_control(tag):
     """Whether a stored pair_budget tag (``<pair>_<budget>``) is one of the ``CONTROLS``."""
     return tag.split("_")[0] in CONTROLS
+# gbrl-tcp's label and settings, on which its scope and capacity variants build
+TCP_LABEL = "GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap"
+TCP = {"reward_lookup": "transition", "stage2_bootstrap": "critic", "reward_penalty": 1.0}
 ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
     "zero-shot": ("stage 1 policy, zero-shot", None),
     "gbrl": ("GBRL, no reward (defaults)", {}),
@@ -198,21 +201,14 @@ ROWS = {  # name: (label, stage 2 overrides on the stage 1 checkpoint)
            ("dbscan", "ablation: DBSCAN (k-distance eps) instead of the balls", {"segmenter": "dbscan"}))},
     # the transitions' r_hat from the k nearest within the query's cluster of balls rather than
     # its ball by Eq. 16's ratio, which sends a query to a wide ball around it (docs/gbrl-stage2.md)
-    "gbrl-tcp-cluster": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
-                         "scope=cluster", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
-                                           "reward_penalty": 1.0, "scope": "cluster"}),
+    "gbrl-tcp-cluster": (f"{TCP_LABEL}, scope=cluster", {**TCP, "scope": "cluster"}),
     # the same, with Eq. 2's rule for a transition outside its ball (the k nearest anywhere) in
     # place of Eq. 16's nearest ratio; within its ball a query keeps the ball's rows
-    "gbrl-tcp-bog": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
-                     "scope=ball_or_global", {"reward_lookup": "transition", "stage2_bootstrap": "critic",
-                                              "reward_penalty": 1.0, "scope": "ball_or_global"}),
+    "gbrl-tcp-bog": (f"{TCP_LABEL}, scope=ball_or_global", {**TCP, "scope": "ball_or_global"}),
     # the same, with the balls split under the "freeze" reading of the capacity instead of
     # "reject", which undoes a split that would leave a child under min_capacity and so keeps
     # the wide balls that Eq. 16 sends far transitions to (benchmarks/wide_ball_lookup.py)
-    "gbrl-tcp-freeze": ("GBRL, transition r_hat - its spread (MOPO, lambda 1), critic bootstrap, "
-                        "ball_capacity_mode=freeze", {"reward_lookup": "transition",
-                                                      "stage2_bootstrap": "critic", "reward_penalty": 1.0,
-                                                      "ball_capacity_mode": "freeze"}),
+    "gbrl-tcp-freeze": (f"{TCP_LABEL}, ball_capacity_mode=freeze", {**TCP, "ball_capacity_mode": "freeze"}),
     "gbrl-kl0.05": ("variant: VAE KL weight 0.05 (paper 0.5)", {}),
     "vanilla-kl0.05": ("variant: vanilla VAE, KL weight 0.05", {}),
     "obs-balls": ("ablation: balls over the observation s, no VAE", {}),
