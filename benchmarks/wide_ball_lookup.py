@@ -32,11 +32,11 @@ CAPACITY_MODES = ("reject", "freeze")   # the regressor's readings of the capaci
 
 
 def run_seed(pair, seed, cache):
-    result = {"pair": pair, "seed": seed}
-    for mode in CAPACITY_MODES:
-        trainer = stage1_trainer(pair, seed, cache, ball_capacity_mode=mode)
-        obs, _, rewards, _, _, next_obs = probe(trainer, PROBE_STEPS, EVAL_SEED + 3, trainer.complex_id)
-        result["transitions"] = len(rewards)
+    trainers = {mode: stage1_trainer(pair, seed, cache, ball_capacity_mode=mode) for mode in CAPACITY_MODES}
+    first = trainers[CAPACITY_MODES[0]]   # one probe of stage 1's policy, looked up under each reading
+    obs, _, rewards, _, _, next_obs = probe(first, PROBE_STEPS, EVAL_SEED + 3, first.complex_id)
+    result = {"pair": pair, "seed": seed, "transitions": len(rewards)}
+    for mode, trainer in trainers.items():
         result[mode] = lookup_study(*transition_lookup(trainer), obs, next_obs, rewards)
     return result
 
