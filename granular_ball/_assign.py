@@ -31,10 +31,11 @@ def _load_row(Q, i, q):
 
 
 @njit(cache=True, nogil=True)
-def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
+def assign_balls(Q, start, stop, out, ratio_tree, depth, leaf_capacity, shrink):
     """``out[i]`` for rows ``start:stop`` of ``Q``: the ball with the smallest |z - c_i| / u_i
-    (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth; with ``shrink`` =
-    1 / (1 + eps) < 1, a ball within 1 + eps of the smallest ratio. From
+    (Eq. 16), found in ``ratio_tree`` (``_kdtree``) of the given depth and leaves of at most
+    ``leaf_capacity`` centres; with ``shrink`` = 1 / (1 + eps) < 1, a ball within 1 + eps of
+    the smallest ratio. From
     ``ORDERED_FROM_FEATURES`` features on, the rows of each block of ``ORDER_BLOCK`` are
     searched grouped by the tree leaf they descend to (``_kdtree.leaf_of``), so that one
     search finds the nodes the one before left in the cache; each answer is the same in any
@@ -42,6 +43,7 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
     stack = np.empty(depth + 2, dtype=np.int64)
     keys = np.empty(depth + 2)
     q = np.empty(Q.shape[1])
+    dist2 = np.empty(leaf_capacity)
     ordered = Q.shape[1] >= ORDERED_FROM_FEATURES
     leaf = np.empty(min(ORDER_BLOCK, max(stop - start, 0)), dtype=np.uint64)
     for first in range(start, stop, ORDER_BLOCK):
@@ -54,7 +56,7 @@ def assign_balls(Q, start, stop, out, ratio_tree, depth, shrink):
             order = order[_argsort(leaf, last - first)]   # a heap sort: numba's own take seconds to compile
         for i in order:
             _load_row(Q, i, q)
-            out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, shrink)
+            out[i] = nearest_ratio_ball(q, ratio_tree, stack, keys, dist2, shrink)
 
 
 @njit(cache=True, nogil=True)

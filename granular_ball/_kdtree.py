@@ -8,10 +8,17 @@ each node, bounds the ratio of every ball below a node by (distance from z to th
 radius). Measured on the 159k balls of 1e6 x 2 blobs, one thread: 0.30 million queries/s with
 the split tree, 1.0 to 1.1 million with this tree and leaves of 16 or 32 centres.
 
-The tree is a tuple ``(left, right, lo, hi, box_min, box_max, max_u, ball, center, radius)``:
-node children (-1 at a leaf, children after their parent), the range ``lo:hi`` of tree
-positions below a node, its box of centres and largest radius, and at each position the ball
-id, its centre (float64) and its radius.
+The tree is a tuple ``(left, right, lo, hi, box_min, box_max, max_u, ball, center, radius,
+block)``: node children (-1 at a leaf, children after their parent), the range ``lo:hi`` of
+tree positions below a node, its box of centres and largest radius, at each position the ball
+id, its centre (float64) and its radius, and ``block``, the centres again leaf by leaf with each
+leaf's first coordinates together, then its second ones, and so on (positions ``lo:hi`` at
+``block[lo * d:hi * d]``), so that a leaf's squared distances run as one vector loop per
+coordinate.
+
+The search compares squared distances with squared bounds and takes the square root and the
+ratio only for the balls and nodes that a squared comparison cannot rule out; those are computed
+as before, so the answers are those of the ratio itself.
 """
 
 import numpy as np
@@ -20,6 +27,11 @@ from numba import njit
 from ._tree import _box_distance, _dist
 
 _INF = np.inf
+# A ball or node is ruled out by a squared comparison only with this relative margin, far above
+# the rounding of the squares (a few ulps), and only where the squared bound is at least _TINY,
+# so that no product in it left the normal range; elsewhere its ratio is computed.
+_SCREEN_MARGIN = 1e-9
+_TINY = 1e-290
 
 
 def node_count(m, leaf_size):
@@ -120,14 +132,18 @@ def build(centers, radii, leaf_size, n_nodes):
         for k in range(d):
             center[p, k] = centers[perm[p], k]
     max_u = np.empty(n_nodes)
+    block = np.empty(m * d)
     for t in range(n_nodes - 1, -1, -1):
         if left[t] >= 0:
             max_u[t] = max(max_u[left[t]], max_u[right[t]])
         else:
             max_u[t] = 0.0
+            n_t = hi[t] - lo[t]
             for p in range(lo[t], hi[t]):
                 max_u[t] = max(max_u[t], radius[p])
-    return left, right, lo, hi, box_min, box_max, max_u, perm, center, radius
+                for k in range(d):
+                    block[lo[t] * d + k * n_t + p - lo[t]] = center[p, k]
+    return left, right, lo, hi, box_min, box_max, max_u, perm, center, radius, block
 
 
 @njit(cache=True)
@@ -139,18 +155,77 @@ def ratio(dist, u):
 
 
 @njit(cache=True)
-def _min_ratio_search(q, tree, use_radii, stack, keys, shrink):
+def _squared_limit(bound):
+    """bound^2 widened by _SCREEN_MARGIN, for ``_beyond``; -1 (rules nothing out) where it is
+    below _TINY."""
+    limit = bound * bound * (1.0 + _SCREEN_MARGIN)
+    return limit if limit >= _TINY else -1.0
+
+
+@njit(cache=True)
+def _beyond(d2, limit, u):
+    """Whether the squared distance ``d2`` surely exceeds ``limit * u^2`` (``limit`` from
+    ``_squared_limit(bound)``), so that the ratio sqrt(d2) / u exceeds ``bound``; False where a
+    product may have left the normal range, for the caller to compute the ratio itself."""
+    u2 = u * u
+    if u2 < _TINY:
+        return False
+    bound = limit * u2
+    return bound >= _TINY and d2 > bound
+
+
+@njit(cache=True)
+def _leaf_distances(q, block, s):
+    """Squared distances from q to the ``n = s.shape[0]`` centres of a leaf, whose coordinates
+    ``block`` holds one after another (n values each), summed over the coordinates in the
+    order ``_tree._dist`` sums them, so that their square roots are its distances."""
+    n = s.shape[0]
+    row = block[:n]
+    for j in range(n):
+        e = q[0] - row[j]
+        s[j] = e * e
+    for k in range(1, q.shape[0]):
+        qk = q[k]
+        row = block[k * n:(k + 1) * n]
+        for j in range(n):
+            e = qk - row[j]
+            s[j] += e * e
+
+
+@njit(cache=True)
+def _squared_box_distance(q, box_min, box_max, t):
+    """The square of ``_tree._box_distance`` (the same sum, without branches)."""
+    s = 0.0
+    for k in range(q.shape[0]):
+        e = max(box_min[t, k] - q[k], 0.0) + max(q[k] - box_max[t, k], 0.0)
+        s += e * e
+    return s
+
+
+def leaf_capacity(tree):
+    """The most centres in one leaf of ``tree``: the length of ``_min_ratio_search``'s
+    buffer."""
+    left, lo, hi = tree[0], tree[2], tree[3]
+    return int((hi - lo)[left < 0].max())
+
+
+@njit(cache=True)
+def _min_ratio_search(q, tree, use_radii, stack, keys, s, shrink):
     """(smallest ratio, its ball) over all balls; with ``use_radii`` False every radius is 1,
     so the ratio is the distance to the centre. Ties: the smallest ball id. ``shrink`` < 1
     skips the nodes that cannot beat ``shrink`` times the best ratio so far, so the ratio found
     is at most 1 / shrink times the smallest (1: exact).
 
-    Depth first; a node goes on the stack with its ratio bound in ``keys`` (computed once, when
-    its parent is opened), the child whose box is nearer on top.
+    Depth first; a node goes on the stack with its squared box distance in ``keys`` (computed
+    once, when its parent is opened), the child whose box is nearer on top. ``s`` holds a
+    leaf's squared distances (``leaf_capacity`` entries).
     """
-    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = tree
+    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius, block = tree
+    d = q.shape[0]
     best = _INF
     best_ball = -1
+    leaf_limit = _squared_limit(best)            # a ball beyond it cannot beat or tie best
+    node_limit = leaf_limit                      # a node beyond it cannot beat shrink * best
     top = 0
     stack[0] = 0
     keys[0] = 0.0
@@ -158,33 +233,40 @@ def _min_ratio_search(q, tree, use_radii, stack, keys, shrink):
         t = stack[top]
         key = keys[top]
         top -= 1
-        if key > best * shrink:
+        if _beyond(key, node_limit, max_u[t] if use_radii else 1.0):
             continue
         if left[t] < 0:
-            for p in range(lo[t], hi[t]):
-                r = ratio(_dist(q, center, p), radius[p] if use_radii else 1.0)
+            first = lo[t]
+            n = hi[t] - first
+            dist2 = s[:n]
+            _leaf_distances(q, block[first * d:(first + n) * d], dist2)
+            for j in range(n):
+                p = first + j
+                u = radius[p] if use_radii else 1.0
+                if _beyond(dist2[j], leaf_limit, u):
+                    continue
+                r = ratio(np.sqrt(dist2[j]), u)
                 if r < best or (r == best and ball[p] < best_ball):
                     best = r
                     best_ball = ball[p]
+                    leaf_limit = _squared_limit(best)
+                    node_limit = _squared_limit(best * shrink)
             continue
         a = left[t]               # inline rather than _tree.box_children: this is predict's
         c = right[t]              # hot loop, where the helper form ran slower
-        dist_a = _box_distance(q, box_min, box_max, a)
-        dist_c = _box_distance(q, box_min, box_max, c)
+        dist_a = _squared_box_distance(q, box_min, box_max, a)
+        dist_c = _squared_box_distance(q, box_min, box_max, c)
         if dist_a > dist_c:
             a, c = c, a
             dist_a, dist_c = dist_c, dist_a
-        limit = best * shrink
-        bound_c = ratio(dist_c, max_u[c] if use_radii else 1.0)
-        if bound_c <= limit:
+        if not _beyond(dist_c, node_limit, max_u[c] if use_radii else 1.0):
             top += 1
             stack[top] = c
-            keys[top] = bound_c
-        bound_a = ratio(dist_a, max_u[a] if use_radii else 1.0)
-        if bound_a <= limit:
+            keys[top] = dist_c
+        if not _beyond(dist_a, node_limit, max_u[a] if use_radii else 1.0):
             top += 1
             stack[top] = a
-            keys[top] = bound_a
+            keys[top] = dist_a
     return best, best_ball
 
 
@@ -201,17 +283,17 @@ def leaf_of(q, tree):
 
 
 @njit(cache=True)
-def nearest_ratio_ball(q, tree, stack, keys, shrink):
+def nearest_ratio_ball(q, tree, stack, keys, s, shrink):
     """The ball with the smallest |q - c_i| / u_i (Eq. 16), the smallest id among ties (with
     ``shrink`` < 1, one within 1 / shrink of the smallest ratio; ``_min_ratio_search``).
 
     When every ratio is inf (q is off every zero-radius ball and no ball has a radius), the
     ball with the nearest centre is returned instead. ``stack`` and ``keys`` hold at least the
-    tree's depth + 1 entries.
+    tree's depth + 1 entries, ``s`` the tree's ``leaf_capacity``.
     """
     use_radii = np.bool_(True)    # not True: a literal would compile the search twice
     while True:                   # one call site: the search is inlined once
-        best, ball = _min_ratio_search(q, tree, use_radii, stack, keys, shrink)
+        best, ball = _min_ratio_search(q, tree, use_radii, stack, keys, s, shrink)
         if best < _INF or not use_radii:
             return ball
         use_radii = np.bool_(False)
@@ -240,7 +322,7 @@ def nearest_other_part(tree, part, n_parts, skip):
     from its box than its parts' best pairs so far; inside a reached leaf, a centre is
     compared only with the other leaf's box within its own part's best.
     """
-    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = tree
+    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius, block = tree
     n_nodes = left.shape[0]
     node_part = np.empty(n_nodes, dtype=np.int64)    # the part all centres below share, else -1
     for t in range(n_nodes - 1, -1, -1):

@@ -27,7 +27,8 @@ def _row_runs(points, order, offsets):
 class _RatioSearch:
     """Eq. 16's search structure over a ball set's ``centers`` and ``radii``, built on first use:
     ``ratio_tree``, the k-d tree over the centres (``_kdtree``, leaves of ``RATIO_LEAF_SIZE``
-    centres), and its depth ``ratio_depth``."""
+    centres), its depth ``ratio_depth`` and the most centres in one of its leaves,
+    ``ratio_leaf_capacity``."""
 
     @cached_property
     def ratio_tree(self):
@@ -38,6 +39,10 @@ class _RatioSearch:
     @cached_property
     def ratio_depth(self):
         return int(_tree.tree_depth(self.ratio_tree[0], self.ratio_tree[1]))
+
+    @cached_property
+    def ratio_leaf_capacity(self):
+        return _kdtree.leaf_capacity(self.ratio_tree)
 
 
 class GranularBalls(_RatioSearch):
@@ -197,7 +202,7 @@ class GranularBalls(_RatioSearch):
                 continue
             stop = np.append(first[1:], hi)
             count = _kdtree.node_count(len(first), RATIO_LEAF_SIZE)
-            left, right, n_lo, n_hi, box_min, box_max, _, perm, _, _ = _kdtree.build(
+            left, right, n_lo, n_hi, box_min, box_max, _, perm, _, _, _ = _kdtree.build(
                 self.points[first].astype(np.float64), np.zeros(len(first)), RATIO_LEAF_SIZE, count)
             inner = left >= 0
             parts.append((np.where(inner, left + n_nodes, -1), np.where(inner, right + n_nodes, -1),

@@ -391,10 +391,10 @@ class GranularBallClustering(ClusterMixin, BaseEstimator):
         """predict_ball on rows already validated."""
         b = self.balls_
         out = np.empty(X.shape[0], dtype=np.int64)
-        tree, depth = b.ratio_tree, b.ratio_depth
+        tree, depth, capacity = b.ratio_tree, b.ratio_depth, b.ratio_leaf_capacity
         shrink = 1.0 / (1.0 + float(getattr(self, "predict_eps", 0.0)))   # models pickled before it: 0
         run_rows(X.shape[0], lambda start, stop: _assign.assign_balls(
-            X, start, stop, out, tree, depth, shrink))
+            X, start, stop, out, tree, depth, capacity, shrink))
         return out
 
     def predict(self, X):

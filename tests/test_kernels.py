@@ -574,7 +574,7 @@ def test_ratio_tree_boxes_and_radii_hold_their_centres(kind, n, d, leaf_size):
     rng = np.random.default_rng(13)
     centers = random_data(kind, n, d, seed=13)
     radii = rng.uniform(size=n) * (rng.uniform(size=n) > 0.2)      # a fifth are 0
-    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius = _kdtree.build(
+    left, right, lo, hi, box_min, box_max, max_u, ball, center, radius, block = _kdtree.build(
         centers, radii, leaf_size, _kdtree.node_count(n, leaf_size))
     np.testing.assert_array_equal(np.sort(ball), np.arange(n))
     np.testing.assert_array_equal(center, centers[ball])
@@ -588,6 +588,8 @@ def test_ratio_tree_boxes_and_radii_hold_their_centres(kind, n, d, leaf_size):
     leaves = np.flatnonzero(left < 0)
     assert np.all(hi[leaves] - lo[leaves] <= leaf_size)
     assert n <= leaf_size or np.all(hi[leaves] - lo[leaves] >= leaf_size // 2)
+    for t in leaves:              # each leaf's centres, coordinate by coordinate
+        np.testing.assert_array_equal(block[lo[t] * d:hi[t] * d], center[lo[t]:hi[t]].T.ravel())
     for t in range(len(left)):
         np.testing.assert_array_equal(box_min[t], center[lo[t]:hi[t]].min(axis=0))
         np.testing.assert_array_equal(box_max[t], center[lo[t]:hi[t]].max(axis=0))
@@ -621,11 +623,13 @@ def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     depth = 64
     Q = np.r_[np.stack(np.meshgrid(np.arange(-0.5, 7), np.arange(-0.5, 6)), -1).reshape(-1, 2),
               centers[:10]]
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth), 1.0) for q in Q]
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
+                                      np.empty(_kdtree.leaf_capacity(tree)), 1.0) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
     zero = np.zeros_like(radii)                     # every ratio inf off the centres
     tree = _kdtree.build(centers, zero, leaf_size, _kdtree.node_count(len(grid), leaf_size))
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth), 1.0) for q in Q]
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
+                                      np.empty(_kdtree.leaf_capacity(tree)), 1.0) for q in Q]
     np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
 
 
