@@ -5,8 +5,7 @@ The split tree is a poor index for this search: its nodes' spheres overlap, and 
 gap to a sphere over the largest radius below) lets many far nodes through. A k-d tree cut at
 the median of the widest coordinate, with the box of its centres and the largest radius below
 each node, bounds the ratio of every ball below a node by (distance from z to the box) / (that
-radius). Measured on the 159k balls of 1e6 x 2 blobs, one thread: 0.30 million queries/s with
-the split tree, 1.0 to 1.1 million with this tree and leaves of 16 or 32 centres.
+radius); benchmarks/RESULTS.md compares it with the split tree's search.
 
 The tree is a tuple ``(left, right, lo, hi, box_min, box_max, max_u, ball, center, radius,
 block)``: node children (-1 at a leaf, children after their parent), the range ``lo:hi`` of
@@ -17,8 +16,9 @@ leaf's first coordinates together, then its second ones, and so on (positions ``
 coordinate.
 
 The search compares squared distances with squared bounds and takes the square root and the
-ratio only for the balls and nodes that a squared comparison cannot rule out; those are computed
-as before, so the answers are those of the ratio itself.
+ratio only for the balls and nodes that a squared comparison cannot decide; every decision (a
+ball or node ruled out, the nearer child first) is the one that the ratios and distances
+themselves give, so the answers, approximate ones included, are theirs.
 """
 
 import numpy as np
@@ -155,23 +155,49 @@ def ratio(dist, u):
 
 
 @njit(cache=True)
-def _squared_limit(bound):
-    """bound^2 widened by _SCREEN_MARGIN, for ``_beyond``; -1 (rules nothing out) where it is
-    below _TINY."""
-    limit = bound * bound * (1.0 + _SCREEN_MARGIN)
+def _squared_limit(bound, widen):
+    """bound^2 times ``widen`` (1 +- _SCREEN_MARGIN), for ``_beyond`` and ``_exceeds``; -1
+    (decides nothing) where it is below _TINY."""
+    limit = bound * bound * widen
     return limit if limit >= _TINY else -1.0
 
 
 @njit(cache=True)
 def _beyond(d2, limit, u):
     """Whether the squared distance ``d2`` surely exceeds ``limit * u^2`` (``limit`` from
-    ``_squared_limit(bound)``), so that the ratio sqrt(d2) / u exceeds ``bound``; False where a
-    product may have left the normal range, for the caller to compute the ratio itself."""
+    ``_squared_limit(bound, 1 + _SCREEN_MARGIN)``), so that the ratio sqrt(d2) / u exceeds
+    ``bound``; False where a product may have left the normal range."""
     u2 = u * u
     if u2 < _TINY:
         return False
-    bound = limit * u2
-    return bound >= _TINY and d2 > bound
+    t = limit * u2
+    return t >= _TINY and d2 > t
+
+
+@njit(cache=True)
+def _exceeds(d2, u, bound, above, below):
+    """``ratio(sqrt(d2), u) > bound``, the comparison itself wherever the squared ones cannot
+    decide it: ``above`` and ``below`` are ``_squared_limit(bound, 1 +- _SCREEN_MARGIN)``."""
+    if bound == _INF:
+        return False
+    if _beyond(d2, above, u):
+        return True
+    u2 = u * u
+    t = below * u2
+    if u2 >= _TINY and _TINY <= t < _INF and d2 < t:
+        return False
+    return ratio(np.sqrt(d2), u) > bound
+
+
+@njit(cache=True)
+def _farther(a2, c2):
+    """``sqrt(a2) > sqrt(c2)`` for squared distances, the square roots taken only where the
+    squares are too close to tell."""
+    if a2 <= c2:
+        return False
+    if c2 == 0.0 or (c2 >= _TINY and a2 > c2 * (1.0 + _SCREEN_MARGIN)):
+        return True
+    return np.sqrt(a2) > np.sqrt(c2)
 
 
 @njit(cache=True)
@@ -224,8 +250,9 @@ def _min_ratio_search(q, tree, use_radii, stack, keys, s, shrink):
     d = q.shape[0]
     best = _INF
     best_ball = -1
-    leaf_limit = _squared_limit(best)            # a ball beyond it cannot beat or tie best
-    node_limit = leaf_limit                      # a node beyond it cannot beat shrink * best
+    leaf_limit = -1.0            # a ball beyond it cannot beat or tie best
+    node_bound = _INF            # a node whose ratio bound exceeds it cannot beat shrink * best
+    above = below = -1.0         # node_bound^2 widened and narrowed, for _exceeds
     top = 0
     stack[0] = 0
     keys[0] = 0.0
@@ -233,11 +260,13 @@ def _min_ratio_search(q, tree, use_radii, stack, keys, s, shrink):
         t = stack[top]
         key = keys[top]
         top -= 1
-        if _beyond(key, node_limit, max_u[t] if use_radii else 1.0):
+        if _exceeds(key, max_u[t] if use_radii else 1.0, node_bound, above, below):
             continue
         if left[t] < 0:
             first = lo[t]
             n = hi[t] - first
+            if n > s.shape[0]:
+                raise ValueError("the leaf buffer s is shorter than the tree's leaf_capacity")
             dist2 = s[:n]
             _leaf_distances(q, block[first * d:(first + n) * d], dist2)
             for j in range(n):
@@ -249,21 +278,23 @@ def _min_ratio_search(q, tree, use_radii, stack, keys, s, shrink):
                 if r < best or (r == best and ball[p] < best_ball):
                     best = r
                     best_ball = ball[p]
-                    leaf_limit = _squared_limit(best)
-                    node_limit = _squared_limit(best * shrink)
+                    leaf_limit = _squared_limit(best, 1.0 + _SCREEN_MARGIN)
+                    node_bound = best * shrink
+                    above = _squared_limit(node_bound, 1.0 + _SCREEN_MARGIN)
+                    below = _squared_limit(node_bound, 1.0 - _SCREEN_MARGIN)
             continue
         a = left[t]               # inline rather than _tree.box_children: this is predict's
         c = right[t]              # hot loop, where the helper form ran slower
         dist_a = _squared_box_distance(q, box_min, box_max, a)
         dist_c = _squared_box_distance(q, box_min, box_max, c)
-        if dist_a > dist_c:
+        if _farther(dist_a, dist_c):
             a, c = c, a
             dist_a, dist_c = dist_c, dist_a
-        if not _beyond(dist_c, node_limit, max_u[c] if use_radii else 1.0):
+        if not _exceeds(dist_c, max_u[c] if use_radii else 1.0, node_bound, above, below):
             top += 1
             stack[top] = c
             keys[top] = dist_c
-        if not _beyond(dist_a, node_limit, max_u[a] if use_radii else 1.0):
+        if not _exceeds(dist_a, max_u[a] if use_radii else 1.0, node_bound, above, below):
             top += 1
             stack[top] = a
             keys[top] = dist_a

@@ -44,6 +44,16 @@ class _RatioSearch:
     def ratio_leaf_capacity(self):
         return _kdtree.leaf_capacity(self.ratio_tree)
 
+    _DERIVED = ("ratio_tree", "ratio_depth", "ratio_leaf_capacity")
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k not in self._DERIVED}
+
+    def __setstate__(self, state):
+        for name in self._DERIVED:   # built again on first use, in this version's layout
+            state.pop(name, None)
+        self.__dict__.update(state)
+
 
 class GranularBalls(_RatioSearch):
     """A set of granular balls over n training rows, with the split tree that produced them.
@@ -89,8 +99,8 @@ class GranularBalls(_RatioSearch):
         ``tree_ball`` (ball id of a leaf, else -1), ``tree_max_u`` (largest ball radius below a
         node) and ``tree_cluster`` (the cluster all balls below a node share, else -1); the
         last three are derived on first use (the default fit needs none of them).
-    ratio_tree, ratio_depth : tuple of ndarray, int
-        Eq. 16's search (``_RatioSearch``).
+    ratio_tree, ratio_depth, ratio_leaf_capacity : tuple of ndarray, int, int
+        Eq. 16's search (``_RatioSearch``), not pickled.
     """
 
     def __init__(self, points, order, offsets, radii, tree_left, tree_right, tree_center,
@@ -143,7 +153,7 @@ class GranularBalls(_RatioSearch):
     def __setstate__(self, state):
         for name in ("centers", "leaves"):            # pickled before they were derived
             state.pop(name, None)
-        self.__dict__.update(state)
+        super().__setstate__(state)
         if "run_ptr" not in state:                    # pickled before the runs existed
             self.__dict__.pop("identical", None)
             self.run_ptr, self.run_start = _row_runs(self.points, self.order, self.offsets)
@@ -247,7 +257,7 @@ class BallSummaries(_RatioSearch):
     its memory is O(M d) for M balls, whatever the number of rows they summarise.
 
     Attributes: ``centers`` (M, d) float64, ``radii`` (M,), ``masses`` (M,), ``ball_labels``
-    (M,) after the merge, and ``ratio_tree``/``ratio_depth`` as in ``GranularBalls``.
+    (M,) after the merge, and the ``ratio_*`` search as in ``GranularBalls``.
     """
 
     def __init__(self, centers, radii, masses):

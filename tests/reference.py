@@ -100,6 +100,50 @@ def assign(Q, centers, radii):
     return best
 
 
+def ratio_tree_search(q, tree, shrink):
+    """Eq. 16's search over ``_kdtree.build``'s tree as the plain loop it specifies: depth first,
+    the child whose box is nearer first (the left one on a tie), a node skipped where its bound
+    (distance to its box / its largest radius) exceeds ``shrink`` times the best ratio so far,
+    ties to the smallest ball id; where every ratio is inf, the same with every radius 1. With
+    ``shrink`` < 1 its answers are ``predict_eps``'s, which depend on this order."""
+    left, right, box_min, box_max, max_u, ball, center, radius = (
+        tree[0], tree[1], tree[4], tree[5], tree[6], tree[7], tree[8], tree[9])
+    lo, hi = tree[2], tree[3]
+
+    def ratio(dist, u):
+        return dist / u if u > 0 else (0.0 if dist == 0 else np.inf)
+
+    def norm(e):                      # summed coordinate by coordinate, as the kernels sum it
+        s = 0.0
+        for v in e:
+            s += v * v
+        return float(np.sqrt(s))
+
+    for use_radii in (True, False):
+        best, best_ball, stack = np.inf, -1, [(0, 0.0)]
+        while stack:
+            t, key = stack.pop()
+            if key > best * shrink:
+                continue
+            if left[t] < 0:
+                for p in range(lo[t], hi[t]):
+                    r = ratio(norm(q - center[p]), radius[p] if use_radii else 1.0)
+                    if r < best or (r == best and ball[p] < best_ball):
+                        best, best_ball = r, ball[p]
+                continue
+            gaps = [norm(q - np.clip(q, box_min[c], box_max[c])) for c in (left[t], right[t])]
+            order = [(right[t], gaps[1]), (left[t], gaps[0])]
+            if gaps[0] > gaps[1]:
+                order.reverse()
+            for c, gap in order:     # the nearer child pushed last, so searched first
+                bound = ratio(gap, max_u[c] if use_radii else 1.0)
+                if bound <= best * shrink:
+                    stack.append((c, bound))
+        if best < np.inf:
+            break
+    return best_ball
+
+
 def kneighbors(Q, X, ball_of_row, cluster_of_row, query_ball, query_cluster, k, scope,
                centers=None, extents=None):
     """Brute-force k nearest rows in the query's ball / cluster / everywhere, the scope widening

@@ -218,3 +218,20 @@ def test_merge_balls_refuses_an_unknown_rule():
     balls = split_into_balls(X_OK, 5)
     with pytest.raises(ValueError, match="merge rule must be one of paper, extent, density, got 'union'"):
         merge_balls(balls, "union", 5, 10)
+
+
+def test_a_model_pickled_with_a_search_tree_of_another_layout_answers_the_same():
+    """Eq. 16's search tree is not pickled, and one in a pickle (an older layout: ten fields,
+    no leaf blocks) is dropped on load and built again."""
+    X = np.random.default_rng(10).normal(size=(600, 3))
+    Q = np.random.default_rng(11).normal(size=(50, 3))
+    gbc = GranularBallClustering(min_capacity=5).fit(X)
+    expected = gbc.predict(Q)
+    assert "ratio_tree" in gbc.balls_.__dict__
+    assert "ratio_tree" not in pickle.loads(pickle.dumps(gbc)).balls_.__dict__
+    state = dict(gbc.balls_.__dict__, ratio_tree=gbc.balls_.ratio_tree[:10])
+    old = object.__new__(type(gbc.balls_))
+    old.__setstate__(state)
+    clone = pickle.loads(pickle.dumps(gbc))
+    clone.balls_ = old
+    np.testing.assert_array_equal(clone.predict(Q), expected)

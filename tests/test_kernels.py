@@ -633,6 +633,49 @@ def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
 
 
+def _tree_search(centers, radii, leaf_size, Q, shrink):
+    tree = _kdtree.build(centers, radii, leaf_size, _kdtree.node_count(len(centers), leaf_size))
+    depth = int(_tree.tree_depth(tree[0], tree[1])) + 1
+    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
+                                      np.empty(_kdtree.leaf_capacity(tree)), shrink) for q in Q]
+    return np.array(got), np.array([ref.ratio_tree_search(q, tree, shrink) for q in Q])
+
+
+@pytest.mark.parametrize("centers,radii,eps", [
+    ([1.0, -2.0], [1.0, 2.0 / ((2.0 / 3.0) * (1 + 3e-10))], 0.5),    # bound just past shrink * best
+    ([1e-150, -2e-150], [1e-150, 2.5e-150], 0.5),                    # squares below the normal range
+    ([1.0, -4.0], [1.0, 8.0], 1e200),                                # shrink * best below the normal range
+])
+def test_approximate_search_skips_what_its_ratio_bound_skips(centers, radii, eps):
+    """Two balls, one per leaf, a query at 0: the second ball's bound is within a hair of, or
+    too small to square against, shrink times the first's ratio; the node is skipped exactly
+    when the ratio bound says so, and the answer is the first ball."""
+    got, expected = _tree_search(np.array(centers)[:, None], np.array(radii), 1, np.zeros((1, 1)),
+                                 1.0 / (1.0 + eps))
+    assert expected[0] == 0
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("kind,n,d", [("normal", 300, 1), ("blobs", 400, 2), ("duplicates", 200, 5),
+                                      ("uniform", 250, 3)])
+@pytest.mark.parametrize("scale", [1.0, 1e-150, 1e150])
+@pytest.mark.parametrize("leaf_size", [1, 4, 32])
+def test_ratio_search_is_its_specification(kind, n, d, scale, leaf_size):
+    """The kernel's answers, exact and approximate, are the plain search's (``ref``) at every
+    scale, the squares of 1e-150 and 1e150 included, with zero radii, for queries on centres,
+    a rounding step off them and elsewhere; exact ones are Eq. 16's brute-force answers."""
+    rng = np.random.default_rng(23)
+    centers = np.ascontiguousarray(random_data(kind, n, d, seed=23) * scale)
+    radii = rng.uniform(0.05, 1.0, size=n) * (rng.uniform(size=n) > 0.2) * scale
+    Q = np.vstack([random_data(kind, 60, d, seed=24) * 1.3 * scale, centers[:20],
+                   np.nextafter(centers[20:30], np.inf), np.nextafter(centers[30:40], -np.inf)])
+    for eps in (0.0, 0.1, 0.5, 2.0, 1e200):
+        got, expected = _tree_search(centers, radii, leaf_size, Q, 1.0 / (1.0 + eps))
+        np.testing.assert_array_equal(got, expected)
+        if eps == 0.0:
+            np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
+
+
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
 @pytest.mark.parametrize("leaf_size", [1, 3, 32])
 def test_assignment_matches_reference(kind, n, d, eta, leaf_size, monkeypatch):
