@@ -10,7 +10,12 @@ from . import _density, _kdtree, _knn, _merge, _split, _tree
 from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
-RATIO_LEAF_SIZE = 32  # centres per leaf of ``GranularBalls.ratio_tree``
+KD_LEAF_SIZE = 32  # points per leaf of the k-d trees over a big ball's rows and over the centres
+# Centres per leaf of ``ratio_tree``, per feature and at most: a leaf's distances run as one
+# vector loop per coordinate, so in more features fewer, larger leaves save more inner nodes
+# than they add distances (benchmarks/RESULTS.md, "Leaf sizes")
+RATIO_LEAF_PER_FEATURE = 32
+RATIO_LEAF_MAX = 256
 BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
 POSITION_BLOCK = 1 << 18  # positions per step of ``GranularBalls._scatter``
 CAPACITY_MODES = {"reject": _split.CAPACITY_REJECT, "freeze": _split.CAPACITY_FREEZE}
@@ -24,17 +29,23 @@ def _row_runs(points, order, offsets):
                           order, offsets)
 
 
+def ratio_leaf_size(d):
+    """Centres per leaf of Eq. 16's k-d tree in ``d`` features."""
+    return min(RATIO_LEAF_PER_FEATURE * d, RATIO_LEAF_MAX)
+
+
 class _RatioSearch:
     """Eq. 16's search structure over a ball set's ``centers`` and ``radii``, built on first use:
-    ``ratio_tree``, the k-d tree over the centres (``_kdtree``, leaves of ``RATIO_LEAF_SIZE``
+    ``ratio_tree``, the k-d tree over the centres (``_kdtree``, leaves of ``ratio_leaf_size(d)``
     centres), its depth ``ratio_depth`` and the most centres in one of its leaves,
     ``ratio_leaf_capacity``."""
 
     @cached_property
     def ratio_tree(self):
+        leaf_size = ratio_leaf_size(self.centers.shape[1])
         return _kdtree.build(np.ascontiguousarray(self.centers, dtype=np.float64),
-                             np.ascontiguousarray(self.radii, dtype=np.float64), RATIO_LEAF_SIZE,
-                             _kdtree.node_count(self.n_balls, RATIO_LEAF_SIZE))
+                             np.ascontiguousarray(self.radii, dtype=np.float64), leaf_size,
+                             _kdtree.node_count(self.n_balls, leaf_size))
 
     @cached_property
     def ratio_depth(self):
@@ -211,9 +222,9 @@ class GranularBalls(_RatioSearch):
             if len(first) <= BIG_BALL_ITEMS:
                 continue
             stop = np.append(first[1:], hi)
-            count = _kdtree.node_count(len(first), RATIO_LEAF_SIZE)
+            count = _kdtree.node_count(len(first), KD_LEAF_SIZE)
             left, right, n_lo, n_hi, box_min, box_max, _, perm, _, _, _ = _kdtree.build(
-                self.points[first].astype(np.float64), np.zeros(len(first)), RATIO_LEAF_SIZE, count)
+                self.points[first].astype(np.float64), np.zeros(len(first)), KD_LEAF_SIZE, count)
             inner = left >= 0
             parts.append((np.where(inner, left + n_nodes, -1), np.where(inner, right + n_nodes, -1),
                           n_lo + n_items, n_hi + n_items, box_min, box_max, first[perm], stop[perm]))
@@ -698,7 +709,7 @@ def _nearest_in_tree(centers, part):
     (``_kdtree.nearest_other_part``)."""
     m = centers.shape[0]
     tree = _kdtree.build(np.ascontiguousarray(centers, dtype=np.float64), np.zeros(m),
-                         RATIO_LEAF_SIZE, _kdtree.node_count(m, RATIO_LEAF_SIZE))
+                         KD_LEAF_SIZE, _kdtree.node_count(m, KD_LEAF_SIZE))
     return lambda part, n_parts, skip: _kdtree.nearest_other_part(tree, part, n_parts, skip)
 
 

@@ -677,9 +677,9 @@ def test_ratio_search_is_its_specification(kind, n, d, scale, leaf_size):
 
 
 @pytest.mark.parametrize("kind,n,d,eta", CASES)
-@pytest.mark.parametrize("leaf_size", [1, 3, 32])
+@pytest.mark.parametrize("leaf_size", [1, 3, 32, 256])
 def test_assignment_matches_reference(kind, n, d, eta, leaf_size, monkeypatch):
-    monkeypatch.setattr(balls_module, "RATIO_LEAF_SIZE", leaf_size)
+    monkeypatch.setattr(balls_module, "ratio_leaf_size", lambda d: leaf_size)
     X = random_data(kind, n, d, seed=3)
     gbc = GranularBallClustering(min_capacity=eta).fit(X)
     balls = gbc.balls_
