@@ -10,11 +10,11 @@ from . import _density, _kdtree, _knn, _merge, _split, _tree
 from ._memory import release_free_memory
 from ._parallel import run_parts, thread_count
 
-KD_LEAF_SIZE = 32  # points per leaf of the k-d trees over a big ball's rows and over the centres
+KD_LEAF_SIZE = 32  # points per leaf of the k-d trees over a big ball's rows and joining_edges' centres
 # Centres per leaf of ``ratio_tree``, per feature and at most: a leaf's distances run as one
 # vector loop per coordinate, so in more features fewer, larger leaves save more inner nodes
-# than they add distances (benchmarks/RESULTS.md, "Leaf sizes")
-RATIO_LEAF_PER_FEATURE = 32
+# than they add distances (benchmarks/RESULTS.md, "Eq. 16's k-d tree by leaf size")
+RATIO_LEAF_PER_FEATURE = 16
 RATIO_LEAF_MAX = 256
 BIG_BALL_ITEMS = 256  # distinct rows above which a ball's rows get a k-d tree (``ball_trees``)
 POSITION_BLOCK = 1 << 18  # positions per step of ``GranularBalls._scatter``
