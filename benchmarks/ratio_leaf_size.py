@@ -3,7 +3,8 @@
 For each number of features, one model of 1e6 blobs rows (10 centres, the default fit) and
 held-out rows of the same blobs as queries; for each leaf size a k-d tree over the model's
 ball centres (``_kdtree.build``), and ``_assign.assign_balls`` over the queries in the
-machine's threads as ``predict`` runs them (``_parallel.run_rows``; the rows grouped by leaf). The leaf sizes take turns over the rounds
+machine's threads as ``predict`` runs them (``_parallel.run_rows``; from
+``_assign.ORDERED_FROM_FEATURES`` features on, the rows grouped by leaf). The leaf sizes take turns over the rounds
 and each one's median rate is reported, beside the size that ``balls.ratio_leaf_size`` picks.
 Every leaf size gives the same answers (checked here).
 

@@ -31,7 +31,7 @@ def _row_runs(points, order, offsets):
 
 def ratio_leaf_size(d):
     """Centres per leaf of Eq. 16's k-d tree in ``d`` features."""
-    return min(RATIO_LEAF_PER_FEATURE * d, RATIO_LEAF_MAX)
+    return max(1, min(RATIO_LEAF_PER_FEATURE * d, RATIO_LEAF_MAX))
 
 
 class _RatioSearch:
