@@ -611,6 +611,13 @@ def test_k_d_tree_box_distance_is_the_distance_to_the_box():
         np.testing.assert_allclose(got, expected, rtol=1e-14, atol=0)
 
 
+def _nearest_ratio_balls(tree, Q, shrink):
+    """``_kdtree.nearest_ratio_ball`` for each row of Q, with buffers sized from the tree."""
+    depth = int(_tree.tree_depth(tree[0], tree[1])) + 1
+    stack, keys, s = np.empty(depth, np.int64), np.empty(depth), np.empty(_kdtree.leaf_capacity(tree))
+    return np.array([_kdtree.nearest_ratio_ball(q, tree, stack, keys, s, shrink) for q in Q])
+
+
 @pytest.mark.parametrize("leaf_size", [1, 2, 5, 64])
 def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     # Centres on a shuffled integer grid, equal radii: a query at a half-integer point is at
@@ -620,25 +627,19 @@ def test_ratio_search_breaks_ties_to_the_smallest_ball(leaf_size):
     centers = np.ascontiguousarray(grid[rng.permutation(len(grid))])
     radii = np.where(rng.uniform(size=len(grid)) < 0.15, 0.0, 1.0)
     tree = _kdtree.build(centers, radii, leaf_size, _kdtree.node_count(len(grid), leaf_size))
-    depth = 64
     Q = np.r_[np.stack(np.meshgrid(np.arange(-0.5, 7), np.arange(-0.5, 6)), -1).reshape(-1, 2),
               centers[:10]]
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
-                                      np.empty(_kdtree.leaf_capacity(tree)), 1.0) for q in Q]
-    np.testing.assert_array_equal(got, ref.assign(Q, centers, radii))
+    np.testing.assert_array_equal(_nearest_ratio_balls(tree, Q, 1.0), ref.assign(Q, centers, radii))
     zero = np.zeros_like(radii)                     # every ratio inf off the centres
     tree = _kdtree.build(centers, zero, leaf_size, _kdtree.node_count(len(grid), leaf_size))
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
-                                      np.empty(_kdtree.leaf_capacity(tree)), 1.0) for q in Q]
-    np.testing.assert_array_equal(got, ref.assign(Q, centers, zero))
+    np.testing.assert_array_equal(_nearest_ratio_balls(tree, Q, 1.0), ref.assign(Q, centers, zero))
 
 
 def _tree_search(centers, radii, leaf_size, Q, shrink):
+    """The kernel's and the plain search's answers over the tree of ``centers`` and ``radii``."""
     tree = _kdtree.build(centers, radii, leaf_size, _kdtree.node_count(len(centers), leaf_size))
-    depth = int(_tree.tree_depth(tree[0], tree[1])) + 1
-    got = [_kdtree.nearest_ratio_ball(q, tree, np.empty(depth, np.int64), np.empty(depth),
-                                      np.empty(_kdtree.leaf_capacity(tree)), shrink) for q in Q]
-    return np.array(got), np.array([ref.ratio_tree_search(q, tree, shrink) for q in Q])
+    return (_nearest_ratio_balls(tree, Q, shrink),
+            np.array([ref.ratio_tree_search(q, tree, shrink) for q in Q]))
 
 
 @pytest.mark.parametrize("centers,radii,eps", [
